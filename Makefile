@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-MESH_STAMP := models/g1/meshes/.converted
+MESH_STAMP := models/g1/generated/.built
 DEMO ?= g1/apply_pressure
 DEMO_DIR ?= out/demo
 
@@ -18,8 +18,8 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e .
 	touch $(STAMP)
 
-$(MESH_STAMP): $(STAMP) models/g1/convert_meshes.py
-	$(PY) models/g1/convert_meshes.py
+$(MESH_STAMP): $(STAMP) models/g1/build_g1.py models/g1/g1_station.yaml
+	$(PY) models/g1/build_g1.py
 
 setup: $(STAMP) $(MESH_STAMP)
 

@@ -1,0 +1,444 @@
+"""Builds the G1 tabletop station Diagram for one randomized scenario instance.
+
+    SceneGraph ─► RgbdSensorDiscrete (head, d435_link)          ─► [perception: issue 5]
+    control_parameters (ConstantValueSource now; RagSelector later)
+    HandMotionSource ─► X_WD ─► impedance_{side} (PassThrough now; CartesianImpedance later)
+                     ─► X_WC ─► DifferentialInverseKinematicsController (both hands)
+                     ─► JointTargets (+ gripper command, + gripper angle) ─► plant PD actuators
+    GravityCompensation (robot model only) ─► plant actuation (feed-forward)
+    plant ─► Telemetry ─► VectorLogSink (timeseries.csv)
+
+The model is models/g1/generated/g1_station.urdf (made by models/g1/build_g1.py from
+example-robot-data's G1); objects are models/objects/*.sdf; settings are
+models/g1/g1_station.yaml.
+"""
+from __future__ import annotations
+
+import logging
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from pydrake.common.value import Value
+from pydrake.geometry import (
+    ClippingRange,
+    CollisionFilterDeclaration,
+    ColorRenderCamera,
+    DepthRange,
+    DepthRenderCamera,
+    LightParameter,
+    MakeRenderEngineVtk,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    RenderCameraCore,
+    RenderEngineVtkParams,
+    Rgba,
+    Role,
+)
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.inverse_kinematics import (
+    DifferentialInverseKinematicsController,
+    DifferentialInverseKinematicsSystem,
+)
+from pydrake.multibody.math import SpatialVelocity
+from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import (
+    AddMultibodyPlant,
+    MultibodyPlantConfig,
+)
+from pydrake.multibody.tree import PdControllerGains
+from pydrake.planning import (
+    CollisionCheckerParams,
+    DofMask,
+    JointLimits,
+    RobotDiagramBuilder,
+    SceneGraphCollisionChecker,
+)
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import (
+    BusCreator,
+    ConstantValueSource,
+    ConstantVectorSource,
+    LogVectorOutput,
+    PassThrough,
+)
+from pydrake.systems.sensors import CameraInfo, RgbdSensor, RgbdSensorDiscrete
+
+from common.errors import UserError
+from diagrams.g1_scenario import Instance
+from systems.gravity_compensation import GravityCompensation
+from systems.hand_motion import ArmPlan, HandMotionSource
+from systems.joint_targets import JointTargets
+from systems.telemetry import Telemetry
+from systems.types import ARMS, ArmParameters, ControlParameters
+
+log = logging.getLogger(__name__)
+
+REPO = Path(__file__).resolve().parent.parent
+G1_DIR = REPO / "models" / "g1"
+URDF = G1_DIR / "generated" / "g1_station.urdf"
+OBJECTS = REPO / "models" / "objects"
+ROBOT = "g1_station"  # model instance name (the URDF's robot name)
+
+# Drake's camera frame C (z forward, x right, y down) in the d435_link frame B (x forward, z up).
+R_BC = RotationMatrix(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]))
+
+
+def load_station_config() -> dict:
+    return yaml.safe_load((G1_DIR / "g1_station.yaml").read_text())
+
+
+def arm_joint_names(side: str) -> list[str]:
+    return [f"{side}_{j}_joint" for j in (
+        "shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_roll", "wrist_pitch", "wrist_yaw")]
+
+
+def finger_joint_names(side: str) -> list[str]:
+    return [f"{side}_finger_a_joint", f"{side}_finger_b_joint"]
+
+
+def _effort_limits() -> dict[str, float]:
+    root = ET.parse(URDF).getroot()
+    return {j.get("name"): float(j.find("limit").get("effort"))
+            for j in root.findall("joint") if j.find("limit") is not None}
+
+
+def add_g1(plant, cfg: dict, *, actuators: bool):
+    """Adds the G1 (pelvis welded at standing height) and, if `actuators`, one PD-controlled
+    actuator per joint, in joint order. Returns the model instance."""
+    if not URDF.exists():
+        raise UserError(f"{URDF.relative_to(REPO)} is missing: run `make setup` (models/g1/build_g1.py)")
+    g1 = Parser(plant).AddModels(str(URDF))[0]
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("pelvis", g1),
+                     RigidTransform([0.0, 0.0, cfg["pelvis_height"]]))
+    if actuators:
+        efforts = _effort_limits()
+        for index in plant.GetJointIndices(g1):
+            joint = plant.get_joint(index)
+            if joint.num_velocities() != 1:
+                continue
+            gains = next((g for g in cfg["pd_gains"] if joint.name().startswith(g["prefix"])), None)
+            if gains is None:
+                raise UserError(f"models/g1/g1_station.yaml: pd_gains: no entry matches joint {joint.name()}")
+            actuator = plant.AddJointActuator(f"{joint.name()}_actuator", joint, efforts[joint.name()])
+            actuator.set_controller_gains(PdControllerGains(p=gains["kp"], d=gains["kd"]))
+    return g1
+
+
+def instance_position_index(plant, instance, joint) -> int:
+    """Index of a 1-DoF joint's position within `plant.GetPositions(context, instance)`.
+    (Drake numbers positions in tree order, not in joint order.)"""
+    marker = np.zeros(plant.num_positions())
+    marker[joint.position_start()] = 1.0
+    return int(np.flatnonzero(plant.GetPositionsFromArray(instance, marker))[0])
+
+
+def robot_positions(plant, g1, posture: dict[str, float]) -> np.ndarray:
+    """The robot's position vector (its own ordering) for a joint-name -> angle dict."""
+    q = np.zeros(plant.num_positions(g1))
+    for name, angle in posture.items():
+        if not plant.HasJointNamed(name, g1):
+            raise UserError(f"initial_posture: no joint named {name!r} on the G1")
+        joint = plant.GetJointByName(name, g1)
+        lo, hi = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
+        if not lo <= angle <= hi:
+            raise UserError(f"initial_posture.{name}: {angle:.3f} outside the joint limits [{lo:.3f}, {hi:.3f}]")
+        q[instance_position_index(plant, g1, joint)] = angle
+    return q
+
+
+@dataclass
+class ControlPlant:
+    """The robot alone (no objects): the model differential IK and the estimators use."""
+
+    diagram: object
+    plant: object
+    g1: object
+    checker: object
+    q0: np.ndarray
+
+    def hand_pose(self, side: str, q: np.ndarray | None = None) -> RigidTransform:
+        context = self.plant.CreateDefaultContext()
+        self.plant.SetPositions(context, self.q0 if q is None else q)
+        return self.plant.GetFrameByName(f"{side}_hand", self.g1).CalcPoseInWorld(context)
+
+
+def make_control_plant(cfg: dict, posture: dict[str, float]) -> ControlPlant:
+    rb = RobotDiagramBuilder(time_step=cfg["plant"]["time_step"])
+    g1 = add_g1(rb.plant(), cfg, actuators=False)
+    rb.plant().Finalize()
+    q0 = robot_positions(rb.plant(), g1, posture)
+    rb.plant().SetDefaultPositions(q0)
+    diagram = rb.Build()
+    checker = SceneGraphCollisionChecker(CollisionCheckerParams(
+        model=diagram, robot_model_instances=[g1], edge_step_size=0.05))
+    return ControlPlant(diagram=diagram, plant=diagram.plant(), g1=g1, checker=checker, q0=q0)
+
+
+def make_diff_ik(control: ControlPlant, cfg: dict):
+    """Differential IK for both hands at once (Drake's multi-frame controller)."""
+    plant = control.plant
+    c = cfg["control"]
+    active = np.zeros(plant.num_positions(), dtype=bool)
+    for side in ARMS:
+        for name in arm_joint_names(side):
+            active[plant.GetJointByName(name).position_start()] = True
+    active_dof = DofMask(active.tolist())
+    frames = [plant.GetFrameByName(f"{side}_hand", control.g1).scoped_name().to_string() for side in ARMS]
+    masks = {f: np.ones(6) for f in frames}
+    Dik = DifferentialInverseKinematicsSystem
+    recipe = Dik.Recipe()
+    recipe.AddIngredient(Dik.LeastSquaresCost(Dik.LeastSquaresCost.Config(
+        cartesian_qp_weight=1.0, cartesian_axis_masks=masks)))
+    recipe.AddIngredient(Dik.JointCenteringCost(Dik.JointCenteringCost.Config(
+        posture_gain=c["posture_gain"], cartesian_axis_masks=masks)))
+    recipe.AddIngredient(Dik.JointVelocityLimitConstraint(
+        Dik.JointVelocityLimitConstraint.Config(), JointLimits(plant, active_dof)))
+    limit = SpatialVelocity(w=np.full(3, c["max_hand_rate"]), v=np.full(3, c["max_hand_speed"]))
+    system = Dik(recipe=recipe, task_frame=plant.world_frame().scoped_name().to_string(),
+                 collision_checker=control.checker, active_dof=active_dof,
+                 time_step=c["diff_ik_period"], K_VX=1.0, Vd_TG_limit=limit)
+    controller = DifferentialInverseKinematicsController(
+        differential_inverse_kinematics=system, planar_rotation_dof_indices=[])
+    controller.set_name("diff_ik")
+    active_indices = np.flatnonzero(active)
+    return controller, frames, active_indices
+
+
+def resolve_frame_pose(relative_to: str, *, table: RigidTransform, objects: dict, hands: dict) -> RigidTransform:
+    if relative_to == "world":
+        return RigidTransform()
+    if relative_to == "table":
+        return table
+    if relative_to in hands:
+        return hands[relative_to]
+    return RigidTransform(objects[relative_to].translation())  # object: position only
+
+
+def default_control_parameters(cfg: dict) -> ControlParameters:
+    c = cfg["control"]
+    arm = ArmParameters(K=tuple(c["default_K"]), D=tuple(c["default_D"]), gripper_angle=c["default_gripper_angle"])
+    return ControlParameters(left=arm, right=arm, note="station defaults (models/g1/g1_station.yaml)")
+
+
+@dataclass
+class G1Station:
+    diagram: object
+    plant: object
+    scene_graph: object
+    g1: object
+    control: ControlPlant
+    instance: Instance
+    logger: object
+    telemetry: Telemetry
+    camera: object  # RgbdSensorDiscrete
+    hand_motion: HandMotionSource
+    object_bodies: dict
+    X_WO: dict  # object name -> initial pose in world
+    initial_hand_poses: dict
+    free_objects: list
+    meshcat_visualizer: object = None
+    extra: dict = field(default_factory=dict)
+
+    def initialize_context(self, root_context) -> None:
+        """Puts the plant at the instance's initial posture and object poses, and seeds
+        differential IK's integrator with the same posture."""
+        plant_context = self.plant.GetMyMutableContextFromRoot(root_context)
+        self.plant.SetPositions(plant_context, self.g1, self.control.q0)
+        for name in self.free_objects:
+            self.plant.SetFreeBodyPose(plant_context, self.object_bodies[name], self.X_WO[name])
+        ik = self.diagram.GetSubsystemByName("diff_ik")
+        ik.set_initial_position(ik.GetMyMutableContextFromRoot(root_context), self.control.q0)
+
+
+def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: ControlParameters | None = None,
+                     camera: bool = True, cfg: dict | None = None) -> G1Station:
+    cfg = cfg or load_station_config()
+    scenario = instance.scenario
+    builder = DiagramBuilder()
+    pc = cfg["plant"]
+    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(
+        time_step=pc["time_step"], contact_model=pc["contact_model"],
+        discrete_contact_approximation=pc["discrete_contact_approximation"]), builder)
+    g1 = add_g1(plant, cfg, actuators=True)
+
+    control = make_control_plant(cfg, instance.initial_posture)
+    hands0 = {f"{side}_hand": control.hand_pose(side) for side in ARMS}
+
+    parser = Parser(plant)
+    parser.SetAutoRenaming(True)
+    X_WT = RigidTransform(cfg["table_xyz"])
+    table = parser.AddModels(str(OBJECTS / "table.sdf"))[0]
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table", table), X_WT)
+
+    object_bodies, X_WO = {}, {}
+    for o in scenario.objects:
+        mi = parser.AddModels(str(OBJECTS / o.model))[0]
+        plant.RenameModelInstance(mi, o.name)
+        body = plant.GetBodyByName(Path(o.model).stem, mi)
+        dxyz, drpy = instance.object_offsets[o.name]
+        X_FO = RigidTransform(RollPitchYaw(np.add(o.rpy, drpy)), np.add(o.xyz, dxyz))
+        X_WF = resolve_frame_pose(o.relative_to, table=X_WT, objects={}, hands=hands0)
+        X_WO[o.name] = X_WF.multiply(X_FO)
+        if o.fixed:
+            plant.WeldFrames(plant.world_frame(), body.body_frame(), X_WO[o.name])
+        else:
+            plant.SetDefaultFloatingBaseBodyPose(body, X_WO[o.name])
+        object_bodies[o.name] = body
+
+    plant.Finalize()
+    plant.SetDefaultPositions(g1, control.q0)
+    robot_bodies = [plant.get_body(i) for i in plant.GetBodyIndices(g1)]
+    scene_graph.collision_filter_manager().Apply(
+        CollisionFilterDeclaration().ExcludeWithin(plant.CollectRegisteredGeometries(robot_bodies)))
+
+    # Motion: waypoints resolved against the sampled object poses.
+    plans = {}
+    for side in ARMS:
+        arm = scenario.arm(side)
+        times, poses = [0.0], [hands0[f"{side}_hand"]]
+        for w in arm.waypoints:
+            X_WF = resolve_frame_pose(w.relative_to, table=X_WT, objects=X_WO, hands=hands0)
+            X = RigidTransform(RollPitchYaw(w.rpy), X_WF.multiply(np.asarray(w.xyz, dtype=float)))
+            if w.t <= 0.0:
+                times, poses = [0.0], [X]
+            else:
+                times.append(w.t)
+                poses.append(X)
+        plans[side] = ArmPlan(times=tuple(times), poses=tuple(poses),
+                              close_at=tuple(arm.close_at), open_at=tuple(arm.open_at))
+    hand_motion = builder.AddNamedSystem("hand_motion", HandMotionSource(
+        plans=plans, gripper_ramp=cfg["control"]["gripper_ramp"]))
+
+    # Compliance slot: the impedance law goes here (issue 3); for now the desired pose.
+    compliant = {}
+    for side in ARMS:
+        pt = builder.AddNamedSystem(f"impedance_{side}", PassThrough(Value(RigidTransform())))
+        builder.Connect(hand_motion.get_pose_output_port(side), pt.get_input_port())
+        compliant[side] = pt.get_output_port()
+
+    ik, frames, active_indices = make_diff_ik(control, cfg)
+    builder.AddSystem(ik)
+    bus = builder.AddNamedSystem("hand_pose_bus", BusCreator())
+    for side, frame in zip(ARMS, frames):
+        port = bus.DeclareAbstractInputPort(frame, Value(RigidTransform()))
+        builder.Connect(compliant[side], port)
+    builder.Connect(bus.get_output_port(), ik.GetInputPort("desired_poses"))
+    builder.Connect(plant.get_state_output_port(g1), ik.GetInputPort("estimated_state"))
+    nominal = builder.AddNamedSystem("nominal_posture", ConstantVectorSource(control.q0))
+    builder.Connect(nominal.get_output_port(), ik.GetInputPort("nominal_posture"))
+
+    finger_idx = {side: [control.plant.GetJointByName(n).position_start() for n in finger_joint_names(side)]
+                  for side in ARMS}
+    check_same_ordering(plant, g1, control)
+    actuator_order = [instance_position_index(plant, g1, plant.get_joint_actuator(a).joint())
+                      for a in plant.GetJointActuatorIndices(g1)]
+    targets = builder.AddNamedSystem("joint_targets", JointTargets(
+        hold_positions=control.q0, active_indices=active_indices, finger_indices=finger_idx,
+        actuator_order=actuator_order, open_angle=cfg["gripper"]["finger_lower"],
+        period=cfg["control"]["diff_ik_period"]))
+    builder.Connect(ik.GetOutputPort("commanded_position"), targets.GetInputPort("arm_position"))
+    builder.Connect(ik.GetOutputPort("commanded_velocity"), targets.GetInputPort("arm_velocity"))
+    builder.Connect(hand_motion.get_gripper_output_port(), targets.GetInputPort("gripper_command"))
+    params = builder.AddNamedSystem("control_parameters", ConstantValueSource(
+        Value(control_parameters or default_control_parameters(cfg))))
+    builder.Connect(params.get_output_port(), targets.GetInputPort("control_parameters"))
+    builder.Connect(targets.GetOutputPort("desired_state"), plant.get_desired_state_input_port(g1))
+    gravity = builder.AddNamedSystem("gravity_compensation", GravityCompensation(
+        control_plant=control.plant, actuator_order=actuator_order, period=cfg["control"]["diff_ik_period"]))
+    builder.Connect(plant.get_state_output_port(g1), gravity.GetInputPort("robot_state"))
+    builder.Connect(gravity.GetOutputPort("actuation"), plant.get_actuation_input_port(g1))
+
+    sensor = add_head_camera(builder, plant, scene_graph, g1, cfg, instance) if camera else None
+
+    # Telemetry: measured finger angle = finger a of each hand.
+    finger_q = builder.AddNamedSystem("finger_angles", _FingerAngles(plant=plant, g1=g1))
+    builder.Connect(plant.get_state_output_port(g1), finger_q.get_input_port())
+    hand_bodies = {side: [plant.GetBodyByName(n, g1) for n in (
+        f"{side}_gripper_palm", f"{side}_finger_a", f"{side}_finger_b")] for side in ARMS}
+    hand_frames = {}
+    for side in ARMS:
+        frame = plant.GetFrameByName(f"{side}_hand", g1)
+        hand_frames[side] = (frame.body(), frame.GetFixedPoseInBodyFrame())
+    telemetry = builder.AddNamedSystem("telemetry", Telemetry(
+        plant=plant, hand_bodies=hand_bodies, hand_frames=hand_frames, objects=object_bodies))
+    builder.Connect(plant.get_body_poses_output_port(), telemetry.GetInputPort("body_poses"))
+    builder.Connect(plant.get_contact_results_output_port(), telemetry.GetInputPort("contact_results"))
+    for side in ARMS:
+        builder.Connect(hand_motion.get_pose_output_port(side), telemetry.GetInputPort(f"X_WD_{side}"))
+        builder.Connect(compliant[side], telemetry.GetInputPort(f"X_WC_{side}"))
+    builder.Connect(finger_q.get_output_port(), telemetry.GetInputPort("gripper_state"))
+    logger = LogVectorOutput(telemetry.get_output_port(), builder, publish_period=cfg["control"]["diff_ik_period"] * 2)
+    logger.set_name("telemetry_log")
+
+    visualizer = None
+    if meshcat is not None:
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams(
+            publish_period=1 / 30, role=Role.kIllustration))
+        ContactVisualizer.AddToBuilder(builder, plant, meshcat, ContactVisualizerParams(
+            publish_period=1 / 30, newtons_per_meter=40.0, radius=0.002))
+
+    diagram = builder.Build()
+    diagram.set_name("g1_tabletop")
+    return G1Station(diagram=diagram, plant=plant, scene_graph=scene_graph, g1=g1, control=control,
+                     instance=instance, logger=logger, telemetry=telemetry, camera=sensor,
+                     hand_motion=hand_motion, object_bodies=object_bodies, X_WO=X_WO,
+                     initial_hand_poses=hands0,
+                     free_objects=[o.name for o in scenario.objects if not o.fixed], meshcat_visualizer=visualizer)
+
+
+def camera_pose_in_body(instance: Instance) -> RigidTransform:
+    """X_BC: the optical frame in d435_link, with the instance's viewpoint jitter."""
+    dxyz, drpy = instance.camera_offset
+    return RigidTransform(RollPitchYaw(drpy), dxyz).multiply(RigidTransform(R_BC))
+
+
+def add_head_camera(builder, plant, scene_graph, g1, cfg: dict, instance: Instance):
+    c = cfg["camera"]
+    renderer = "vtk"
+    if not scene_graph.HasRenderer(renderer):
+        light = LightParameter(type="directional", color=Rgba(1, 1, 1, 1), intensity=instance.light_intensity,
+                               direction=np.asarray(instance.light_direction), frame="world")
+        fill = LightParameter(type="directional", color=Rgba(1, 1, 1, 1), intensity=0.35 * instance.light_intensity,
+                              direction=np.array([0.0, 0.0, 1.0]), frame="camera")
+        scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(RenderEngineVtkParams(
+            lights=[light, fill], default_clear_color=[0.82, 0.86, 0.90])))
+    info = CameraInfo(width=c["width"], height=c["height"], focal_x=c["fx"], focal_y=c["fy"],
+                      center_x=c["width"] / 2 - 0.5, center_y=c["height"] / 2 - 0.5)
+    core = RenderCameraCore(renderer, info, ClippingRange(c["near"], c["far"]), RigidTransform())
+    body = plant.GetBodyByName("d435_link", g1)
+    sensor = RgbdSensor(parent_id=plant.GetBodyFrameIdOrThrow(body.index()),
+                        X_PB=camera_pose_in_body(instance),
+                        color_camera=ColorRenderCamera(core, False),
+                        depth_camera=DepthRenderCamera(core, DepthRange(c["depth_min"], c["depth_max"])))
+    discrete = builder.AddNamedSystem("head_camera", RgbdSensorDiscrete(
+        sensor=sensor, period=1.0 / c["rate_hz"], render_label_image=False))
+    builder.Connect(scene_graph.get_query_output_port(), discrete.query_object_input_port())
+    return discrete
+
+
+def check_same_ordering(plant, g1, control: ControlPlant) -> None:
+    """The robot's positions in the simulation plant and in the control plant must be in
+    the same order (differential IK reads one and commands the other)."""
+    for index in control.plant.GetJointIndices(control.g1):
+        joint = control.plant.get_joint(index)
+        if joint.num_positions() != 1:
+            continue
+        mine = instance_position_index(plant, g1, plant.GetJointByName(joint.name(), g1))
+        if mine != joint.position_start():
+            raise RuntimeError(f"robot position order differs between plants at joint {joint.name()}")
+
+
+class _FingerAngles(LeafSystem):
+    """[left, right] measured closing angle (finger a) from the robot state."""
+
+    def __init__(self, *, plant, g1):
+        super().__init__()
+        self._idx = [instance_position_index(plant, g1, plant.GetJointByName(f"{s}_finger_a_joint", g1))
+                     for s in ARMS]
+        self.DeclareVectorInputPort("robot_state", plant.num_positions(g1) + plant.num_velocities(g1))
+        self.DeclareVectorOutputPort("finger_angles", 2, lambda ctx, out: out.SetFromVector(
+            self.get_input_port().Eval(ctx)[self._idx]))
