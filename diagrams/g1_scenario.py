@@ -13,6 +13,7 @@ instance.
 
 import copy
 import dataclasses
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,7 +53,7 @@ class Waypoint:
     # Position of the hand point H [m], in the frame named by `relative_to`. Required.
     xyz: list[float] = field(default_factory=list)
     # Hand orientation roll, pitch, yaw [rad] in world.
-    rpy: list[float] = field(default_factory=lambda: [0.0, 0.9, 0.0])
+    rpy: list[float] = field(default_factory=lambda: [0.0, 0.6, 0.0])
     # "world", "table", or the name of a scene object (its initial pose, position only):
     # then the waypoint moves with the object when placement is randomized.
     relative_to: str = "table"
@@ -136,23 +137,77 @@ def scenario_path(name: str) -> Path:
 
 def load_scenario(name: str) -> Scenario:
     """Loads `g1/NAME`; a malformed file raises UserError naming the file and the field."""
-    path = scenario_path(name)
+    return load_scenario_file(scenario_path(name))
+
+
+def _shown(path: Path) -> Path:
+    try:
+        return path.resolve().relative_to(REPO)
+    except ValueError:
+        return path
+
+
+def load_scenario_file(path: Path) -> Scenario:
+    """Loads a scenario YAML file; errors name the file and the field."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise UserError(f"{_shown(path)}: {' '.join(str(e).split())}") from None
+    bad = _first_bad_field(Scenario, raw, "")
+    if bad is not None:
+        raise UserError(f"{_shown(path)}: {bad}")
     try:
         scenario = yaml_load_typed(schema=Scenario, filename=str(path))
     except RuntimeError as e:
         # Drake's yaml errors are one line and name the field (e.g. "YAML node of type
         # Mapping (with size 3 and keys {...}) ... for field 'xyz'"); keep the first line.
         first = str(e).strip().splitlines()[0]
-        raise UserError(f"{path.relative_to(REPO)}: {first}") from None
+        raise UserError(f"{_shown(path)}: {first}") from None
     except Exception as e:  # yaml syntax errors come from the parser as other types
-        first = str(e).strip().splitlines()[0]
-        raise UserError(f"{path.relative_to(REPO)}: {first}") from None
+        first = " ".join(str(e).split())
+        raise UserError(f"{_shown(path)}: {first}") from None
     validate(scenario, path)
     return scenario
 
 
+def _first_bad_field(schema, raw, where: str) -> str | None:
+    """Finds the field of `raw` that `schema` rejects, descending into nested
+    dataclasses and lists of them, so errors name the field (yaml_load_typed's
+    conversion errors do not). Returns "field.path: message" or None."""
+    if not dataclasses.is_dataclass(schema) or not isinstance(raw, dict):
+        return None
+    fields = {f.name: f for f in dataclasses.fields(schema)}
+    hints = typing.get_type_hints(schema)
+    for key, value in raw.items():
+        name = f"{where}.{key}" if where else str(key)
+        if key not in fields:
+            return f"{name}: unknown field (known: {', '.join(fields)})"
+        kind = hints[key]
+        try:
+            yaml_load_typed(schema=schema, data=yaml.safe_dump({key: value}))
+        except Exception as e:  # noqa: BLE001 - any conversion error is the user's
+            inner = None
+            if dataclasses.is_dataclass(kind):
+                inner = _first_bad_field(kind, value, name)
+            elif typing.get_origin(kind) is list and isinstance(value, list):
+                (elem,) = typing.get_args(kind)
+                for i, item in enumerate(value):
+                    inner = _first_bad_field(elem, item, f"{name}[{i}]")
+                    if inner:
+                        break
+                    if not dataclasses.is_dataclass(elem):
+                        try:
+                            yaml_load_typed(schema=schema, data=yaml.safe_dump({key: [item]}))
+                        except Exception:  # noqa: BLE001
+                            inner = f"{name}[{i}]: bad value {item!r}"
+                            break
+            return inner or f"{name}: {' '.join(str(e).split())}"
+    return None
+
+
 def validate(s: Scenario, path: Path) -> None:
-    where = path.relative_to(REPO) if path.is_absolute() else path
+    where = _shown(path)
     names = [o.name for o in s.objects]
     if len(set(names)) != len(names):
         raise UserError(f"{where}: objects: duplicate object name in {names}")

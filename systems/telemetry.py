@@ -15,13 +15,18 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from systems.types import ARMS
 
 
-def contact_forces_by_body(results: ContactResults, geometry_to_body: dict) -> dict:
-    """Net contact force (world frame, 3-vector) acting on each body index, from point
-    and hydroelastic contacts. Bodies without contact are absent."""
+def contact_forces_by_body(results: ContactResults, geometry_to_body: dict) -> tuple[dict, dict]:
+    """From point and hydroelastic contacts: (net, peak) where net[body] is the net
+    contact force (world frame, 3-vector) on each body index and peak[body] the largest
+    magnitude of a single contact's force on it (what crushes an egg: a held egg pressed
+    on a plate has a small net force but two large contact forces). Bodies without
+    contact are absent."""
     forces: dict = {}
+    peak: dict = {}
 
     def add(body, f):
         forces[body] = forces.get(body, np.zeros(3)) + f
+        peak[body] = max(peak.get(body, 0.0), float(np.linalg.norm(f)))
 
     for i in range(results.num_point_pair_contacts()):
         info = results.point_pair_contact_info(i)
@@ -38,7 +43,7 @@ def contact_forces_by_body(results: ContactResults, geometry_to_body: dict) -> d
             add(body_m, f_on_A)
         if body_n is not None:
             add(body_n, -f_on_A)
-    return forces
+    return forces, peak
 
 
 class Telemetry(LeafSystem):
@@ -61,7 +66,7 @@ class Telemetry(LeafSystem):
     Columns are listed by ``columns()``: per arm desired (``*_des_*``), compliant
     (``*_cmd_*``) and measured (``*_act_*``) hand positions, the measured contact force
     on the gripper (``*_f_hand_*``, world frame), finger angle; per tracked object the
-    magnitude of the net contact force on it and its height.
+    peak single-contact force magnitude on it (``*_force``) and its position.
     """
 
     def __init__(self, *, plant, hand_bodies: dict[str, list], hand_frames: dict, objects: dict):
@@ -81,7 +86,7 @@ class Telemetry(LeafSystem):
                 self._columns += [f"{side}_{kind}_{a}" for a in "xyz"]
             self._columns += [f"{side}_f_hand_{a}" for a in "xyz"] + [f"{side}_finger"]
         for name in self._objects:
-            self._columns += [f"{name}_force", f"{name}_z"]
+            self._columns += [f"{name}_force", f"{name}_x", f"{name}_y", f"{name}_z"]
 
         self._poses = self.DeclareAbstractInputPort("body_poses", Value([RigidTransform()]))
         self._contacts = self.DeclareAbstractInputPort("contact_results", Value(ContactResults()))
@@ -95,7 +100,7 @@ class Telemetry(LeafSystem):
 
     def _calc(self, context, output: BasicVector):
         poses = self._poses.Eval(context)
-        forces = contact_forces_by_body(self._contacts.Eval(context), self._geometry_to_body)
+        forces, peak = contact_forces_by_body(self._contacts.Eval(context), self._geometry_to_body)
         fingers = self._gripper_state.Eval(context)
         row = []
         for i, side in enumerate(ARMS):
@@ -107,5 +112,5 @@ class Telemetry(LeafSystem):
             f_hand = sum((forces[b] for b in self._hand_body_sets[side] if b in forces), np.zeros(3))
             row += list(f_hand) + [fingers[i]]
         for name, b in self._objects.items():
-            row += [float(np.linalg.norm(forces.get(b, np.zeros(3)))), poses[b].translation()[2]]
+            row += [peak.get(b, 0.0), *poses[b].translation()]
         output.SetFromVector(row)

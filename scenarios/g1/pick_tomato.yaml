@@ -5,12 +5,13 @@ objects:
   - {name: basket, model: basket.sdf, xyz: [-0.08, 0.16, 0.0], fixed: true}
 right:
   waypoints:
-    - {t: 1.2, xyz: [-0.04, 0.0, 0.06], relative_to: tomato}
-    - {t: 2.2, xyz: [0.0, 0.0, 0.004], relative_to: tomato}
-    - {t: 2.8, xyz: [0.0, 0.0, 0.004], relative_to: tomato}
-    - {t: 3.8, xyz: [0.0, 0.0, 0.124], relative_to: tomato}
-  close_at: [2.3]
-duration: 6.0
+    - {t: 1.0, xyz: [-0.07, 0.0, 0.14], relative_to: tomato}
+    - {t: 1.7, xyz: [-0.045, 0.0, 0.064], relative_to: tomato}
+    - {t: 2.5, xyz: [0.0, 0.0, 0.004], relative_to: tomato}
+    - {t: 3.1, xyz: [0.0, 0.0, 0.004], relative_to: tomato}
+    - {t: 4.1, xyz: [0.0, 0.0, 0.144], relative_to: tomato}
+  close_at: [2.6]
+duration: 6.5
 seed: 2
 ground_truth:
   task_label: pick up the ripe tomato

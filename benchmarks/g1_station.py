@@ -1,0 +1,62 @@
+#!/usr/bin/env python3
+"""Real-time factor of every G1 scenario with contact and the head camera on (no
+Meshcat recording), median of --repeats runs. Goal: >= 2 on the 2-core project machine.
+
+    python benchmarks/g1_station.py [--repeats 3] [--out FILE.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from diagrams.g1_run import run_instance  # noqa: E402
+from diagrams.g1_scenario import list_scenarios, load_scenario, sample_instance  # noqa: E402
+from diagrams.g1_tabletop import load_station_config  # noqa: E402
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path)
+    parser.add_argument("scenarios", nargs="*", help="default: all g1 scenarios")
+    args = parser.parse_args()
+    cfg = load_station_config()
+    rows = []
+    print(f"plant step {cfg['plant']['time_step'] * 1e3:.0f} ms, camera {cfg['camera']['width']}x"
+          f"{cfg['camera']['height']} at {cfg['camera']['rate_hz']:g} Hz, {os.cpu_count()} cores, "
+          f"{platform.processor() or platform.machine()}")
+    print(f"| scenario | sim time [s] | wall time [s] (median of {args.repeats}) | real-time factor (median) | min | max |")
+    print("|---|---|---|---|---|---|")
+    for name in args.scenarios or list_scenarios():
+        scenario = load_scenario(name)
+        rtfs, walls = [], []
+        for _ in range(args.repeats):
+            summary = run_instance(sample_instance(scenario), name=name).summary
+            if summary["status"] != "ok":
+                print(f"{name}: {summary['status']} {summary.get('error', '')}", file=sys.stderr)
+                return 1
+            rtfs.append(summary["real_time_factor"])
+            walls.append(summary["wall_time"])
+        row = {"scenario": name, "sim_time": scenario.duration, "wall_time_median": statistics.median(walls),
+               "real_time_factor_median": statistics.median(rtfs), "real_time_factor_min": min(rtfs),
+               "real_time_factor_max": max(rtfs)}
+        rows.append(row)
+        print(f"| {name} | {row['sim_time']:.1f} | {row['wall_time_median']:.2f} | "
+              f"{row['real_time_factor_median']:.2f} | {row['real_time_factor_min']:.2f} | "
+              f"{row['real_time_factor_max']:.2f} |", flush=True)
+    overall = statistics.median(r["real_time_factor_median"] for r in rows)
+    print(f"median over scenarios: {overall:.2f} (goal >= 2)")
+    if args.out:
+        args.out.write_text(json.dumps({"rows": rows, "median_real_time_factor": overall}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

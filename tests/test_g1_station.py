@@ -1,0 +1,191 @@
+"""Whole-station tests: the model against an independent kinematics library, every scene
+builds, simulates and shows its objects, the command line writes what it promises and
+rejects bad input with one line."""
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import app
+from common.errors import UserError
+from diagrams.g1_run import head_camera_image, label_image, run_instance
+from diagrams.g1_scenario import (
+    REPO, Scenario, list_scenarios, load_scenario, load_scenario_file, sample_instance, with_overrides)
+from diagrams.g1_tabletop import arm_joint_names, build_g1_station, load_station_config, make_control_plant
+from systems.types import ArmParameters, ControlParameters
+
+SCENARIOS = list_scenarios()
+
+
+def test_nine_g1_scenarios_exist():
+    assert len(SCENARIOS) == 9
+
+
+def _source_urdf():
+    for base in map(Path, sys.path):
+        p = base / "cmeel.prefix/share/example-robot-data/robots/g1_description/urdf/g1_29dof_rev_1_0.urdf"
+        if p.exists():
+            return p
+    pytest.skip("example-robot-data not installed")
+
+
+def test_wrist_forward_kinematics_matches_pinocchio_on_the_original_urdf():
+    pin = pytest.importorskip("pinocchio")
+    model = pin.buildModelFromUrdf(str(_source_urdf()))  # fixed base: pelvis at the origin
+    data = model.createData()
+    cfg = load_station_config()
+    control = make_control_plant(cfg, {})
+    plant = control.plant
+    context = plant.CreateDefaultContext()
+    rng = np.random.default_rng(0)
+    X_W_pelvis = plant.GetFrameByName("pelvis").CalcPoseInWorld(context)
+    worst = 0.0
+    for _ in range(20):
+        q_pin = pin.neutral(model)
+        q_drake = np.zeros(plant.num_positions())
+        for side in ("left", "right"):
+            for name in arm_joint_names(side) + ["waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint"]:
+                joint = plant.GetJointByName(name)
+                lo, hi = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
+                value = rng.uniform(max(lo, -1.2), min(hi, 1.2))
+                q_drake[joint.position_start()] = value
+                q_pin[model.joints[model.getJointId(name)].idx_q] = value
+        plant.SetPositions(context, q_drake)
+        pin.framesForwardKinematics(model, data, q_pin)
+        for side in ("left", "right"):
+            frame = f"{side}_wrist_yaw_link"
+            X_PW = X_W_pelvis.inverse().multiply(plant.GetFrameByName(frame).CalcPoseInWorld(context))
+            p_pin = data.oMf[model.getFrameId(frame)].translation
+            worst = max(worst, float(np.linalg.norm(X_PW.translation() - p_pin)))
+    assert worst < 1e-3
+
+
+def _task_objects_visible(station, context, min_pixels=80):
+    labels = label_image(station, context)
+    return {name: int((labels == int(body.index())).sum()) >= min_pixels
+            for name, body in station.object_bodies.items()}
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_scenario_builds_simulates_and_head_camera_sees_its_objects(name):
+    scenario = with_overrides(load_scenario(name), duration=0.2)
+    result = run_instance(sample_instance(scenario), name=name)
+    assert result.summary["status"] == "ok", result.summary.get("error")
+    assert result.summary["sim_time"] == pytest.approx(0.2)
+    context = result.station.diagram.CreateDefaultContext()
+    result.station.initialize_context(context)
+    visible = _task_objects_visible(result.station, context)
+    assert all(visible.values()), visible
+
+
+def test_head_camera_image_differs_between_scenes():
+    images = []
+    for name in ("g1/grasp_lift", "g1/apply_pressure"):
+        station = build_g1_station(sample_instance(load_scenario(name), nominal=True))
+        context = station.diagram.CreateDefaultContext()
+        station.initialize_context(context)
+        images.append(head_camera_image(station, context).astype(float))
+    assert images[0].shape == (480, 640, 3)
+    assert np.abs(images[0] - images[1]).mean() > 5.0
+
+
+def test_same_seed_same_instance_and_other_seed_differs():
+    s = load_scenario("g1/dual_placement")
+    a, b, c = sample_instance(s, 11), sample_instance(s, 11), sample_instance(s, 12)
+    assert a.object_offsets == b.object_offsets and a.camera_offset == b.camera_offset
+    assert a.initial_posture == b.initial_posture and a.light_intensity == b.light_intensity
+    assert a.object_offsets != c.object_offsets
+
+
+def test_nominal_instance_has_no_randomization():
+    inst = sample_instance(load_scenario("g1/grasp_lift"), 5, nominal=True)
+    assert all(np.allclose(d[0], 0) and np.allclose(d[1], 0) for d in inst.object_offsets.values())
+    assert np.allclose(inst.camera_offset[0], 0) and inst.light_intensity == 1.0
+
+
+def test_robot_at_rest_holds_its_posture_with_gravity_feed_forward():
+    scenario = Scenario(duration=1.0, randomization=load_scenario("g1/grasp_lift").randomization)
+    result = run_instance(sample_instance(scenario, nominal=True))
+    assert result.summary["status"] == "ok"
+    for side in ("left", "right"):
+        assert result.summary["tracking"][side]["max_error"] < 0.005
+
+
+def test_record_writes_recording_image_summary_and_timeseries(tmp_path, capsys):
+    out = tmp_path / "rec"
+    code = app.main(["run", "g1/grasp_lift", "--record", str(out), "--duration", "0.3", "--seed", "4"])
+    assert code == 0
+    for f in ("recording.html", "head_camera.png", "summary.json", "timeseries.csv"):
+        assert (out / f).stat().st_size > 0, f
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenario"] == "g1/grasp_lift" and summary["seed"] == 4
+    assert summary["real_time_factor"] > 0 and summary["sim_time"] == pytest.approx(0.3)
+    assert set(summary["tracking"]) == {"left", "right"}
+    assert "meshcat" in (out / "recording.html").read_text()[:200000].lower()
+    assert Image.open(out / "head_camera.png").size == (640, 480)
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header[0] == "time" and "right_act_z" in header and "wooden_block_force" in header
+
+
+def test_failed_run_still_writes_what_was_recorded(tmp_path):
+    bad = ArmParameters(K=(3, 3, 3), D=(2, 2, 2), gripper_angle=5.0)  # outside the finger limits
+    scenario = with_overrides(load_scenario("g1/grasp_lift"), duration=0.5)
+    result = run_instance(sample_instance(scenario), record_dir=tmp_path,
+                          control_parameters=ControlParameters(left=bad, right=bad))
+    assert result.summary["status"] == "failed"
+    assert "gripper angle" in result.summary["error"]
+    for f in ("recording.html", "head_camera.png", "summary.json", "timeseries.csv"):
+        assert (tmp_path / f).exists(), f
+    assert json.loads((tmp_path / "summary.json").read_text())["status"] == "failed"
+
+
+def test_list_prints_one_g1_name_per_line(capsys):
+    assert app.main(["list"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [l for l in lines if l.startswith("g1/")] == SCENARIOS
+
+
+def test_unknown_scenario_exits_2_with_one_line_listing_names(capsys):
+    assert app.main(["run", "g1/no_such_task"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "g1/no_such_task" in err[0] and "g1/apply_pressure" in err[0]
+
+
+@pytest.mark.parametrize("text, field", [
+    ("duration: abc\n", "duration"),
+    ("durashun: 2\n", "durashun"),
+    ("objects:\n  - {name: egg, model: egg.sdf, xyz: [0, 0, zz]}\n", "objects[0].xyz[2]"),
+    ("objects:\n  - {name: egg, model: no_such.sdf, xyz: [0, 0, 0]}\n", "objects[0].model"),
+    ("right: {waypoints: [{t: 1, xyz: [0, 0, 0], relative_to: moon}]}\n", "right.waypoints[0].relative_to"),
+    ("right: {waypoints: [{t: 2, xyz: [0, 0, 0]}, {t: 1, xyz: [0, 0, 0]}]}\n", "right.waypoints"),
+    ("objects: [\n", "line"),
+])
+def test_malformed_scenario_gives_one_line_naming_file_and_field(tmp_path, text, field):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(UserError) as e:
+        load_scenario_file(path)
+    message = str(e.value)
+    assert "\n" not in message and "bad.yaml" in message and field in message
+
+
+def test_render_writes_png_and_ground_truth(tmp_path, capsys):
+    out = tmp_path / "view.png"
+    assert app.main(["render", "g1/dual_placement", "--seed", "3", "--out", str(out)]) == 0
+    truth = json.loads(out.with_suffix(".json").read_text())
+    assert truth["impedance_id"] == "dual_placement" and truth["gripper_id"] == "egg_and_sauce_bottle"
+    assert truth["task_label"] and {o["name"] for o in truth["objects"]} >= {"egg", "sauce_bottle"}
+    assert Image.open(out).size == (640, 480)
+
+
+def test_render_with_other_seed_moves_the_objects(tmp_path):
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    app.main(["render", "g1/grasp_lift", "--seed", "1", "--out", str(a)])
+    app.main(["render", "g1/grasp_lift", "--seed", "2", "--out", str(b)])
+    pa = json.loads(a.with_suffix(".json").read_text())["objects"][0]["xyz"]
+    pb = json.loads(b.with_suffix(".json").read_text())["objects"][0]["xyz"]
+    assert not np.allclose(pa, pb)
