@@ -1,8 +1,9 @@
 """Builds the G1 tabletop station Diagram for one randomized scenario instance.
 
     SceneGraph ─► RgbdSensorDiscrete (head, d435_link)          ─► [perception: issue 5]
-    control_parameters (ConstantValueSource now; RagSelector later)
-    HandMotionSource ─► X_WD ─► impedance_{side} (PassThrough now; CartesianImpedance later)
+    control_parameters (ConstantValueSource: pinned gains; RagSelector with retrieval)
+    plant (joint state, net actuation) ─► ExternalForceEstimator_{side} ─► F_ext
+    HandMotionSource ─► X_WD ─► CartesianImpedance_{side} (K, D from control_parameters, 50 Hz)
                      ─► X_WC ─► DifferentialInverseKinematicsController (both hands)
                      ─► JointTargets (+ gripper command, + gripper angle) ─► plant PD actuators
     GravityCompensation (robot model only) ─► plant actuation (feed-forward)
@@ -69,7 +70,9 @@ from pydrake.systems.sensors import CameraInfo, RgbdSensor, RgbdSensorDiscrete
 
 from common.errors import UserError
 from diagrams.g1_scenario import Instance
+from systems.force_estimator import ExternalForceEstimator
 from systems.gravity_compensation import GravityCompensation
+from systems.impedance import CartesianImpedance
 from systems.hand_motion import ArmPlan, HandMotionSource
 from systems.joint_targets import JointTargets
 from systems.telemetry import Telemetry
@@ -168,7 +171,9 @@ class ControlPlant:
 
 def make_control_plant(cfg: dict, posture: dict[str, float]) -> ControlPlant:
     rb = RobotDiagramBuilder(time_step=cfg["plant"]["time_step"])
-    g1 = add_g1(rb.plant(), cfg, actuators=False)
+    # Same actuators as the simulation (their order maps the net actuation to joint
+    # torques in the external-force estimator); this plant is never simulated.
+    g1 = add_g1(rb.plant(), cfg, actuators=True)
     rb.plant().Finalize()
     q0 = robot_positions(rb.plant(), g1, posture)
     rb.plant().SetDefaultPositions(q0)
@@ -274,6 +279,9 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
     table = parser.AddModels(str(OBJECTS / "table.sdf"))[0]
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table", table), X_WT)
 
+    floor = parser.AddModels(str(OBJECTS / "floor.sdf"))[0]
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("floor", floor))
+
     object_bodies, X_WO = {}, {}
     for o in scenario.objects:
         mi = parser.AddModels(str(OBJECTS / o.model))[0]
@@ -313,12 +321,29 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
     hand_motion = builder.AddNamedSystem("hand_motion", HandMotionSource(
         plans=plans, gripper_ramp=cfg["control"]["gripper_ramp"]))
 
-    # Compliance slot: the impedance law goes here (issue 3); for now the desired pose.
-    compliant = {}
+    params = builder.AddNamedSystem("control_parameters", ConstantValueSource(
+        Value(control_parameters or default_control_parameters(cfg))))
+
+    # Compliance: per arm, an external-force estimate from the joint controllers' torques
+    # drives the virtual mass-spring-damper between desired and compliant hand pose.
+    compliant, impedance, estimators = {}, {}, {}
+    ic = cfg["impedance"]
     for side in ARMS:
-        pt = builder.AddNamedSystem(f"impedance_{side}", PassThrough(Value(RigidTransform())))
-        builder.Connect(hand_motion.get_pose_output_port(side), pt.get_input_port())
-        compliant[side] = pt.get_output_port()
+        hand = control.plant.GetFrameByName(f"{side}_hand", control.g1)
+        velocity_indices = [control.plant.GetJointByName(n).velocity_start() for n in arm_joint_names(side)]
+        est = builder.AddSystem(ExternalForceEstimator(
+            plant=control.plant, hand_frame=hand, velocity_indices=velocity_indices,
+            observer_gain=ic["observer_gain"], name=f"force_estimator_{side}"))
+        builder.Connect(plant.get_state_output_port(g1), est.get_state_input_port())
+        builder.Connect(plant.get_net_actuation_output_port(g1), est.get_actuation_input_port())
+        imp = builder.AddSystem(CartesianImpedance(
+            arm=side, virtual_mass=ic["virtual_mass"], period=ic["period"], k_scale=ic["k_si_per_unit"],
+            d_scale=ic["d_si_per_unit"], X_WC_initial=hands0[f"{side}_hand"], name=f"impedance_{side}"))
+        builder.Connect(params.get_output_port(), imp.get_control_parameters_input_port())
+        builder.Connect(hand_motion.get_pose_output_port(side), imp.get_X_WD_input_port())
+        builder.Connect(est.get_F_ext_output_port(), imp.get_F_ext_input_port())
+        compliant[side] = imp.get_X_WC_output_port()
+        impedance[side], estimators[side] = imp, est
 
     ik, frames, active_indices = make_diff_ik(control, cfg)
     builder.AddSystem(ik)
@@ -339,12 +364,11 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
     targets = builder.AddNamedSystem("joint_targets", JointTargets(
         hold_positions=control.q0, active_indices=active_indices, finger_indices=finger_idx,
         actuator_order=actuator_order, open_angle=cfg["gripper"]["finger_lower"],
-        period=cfg["control"]["diff_ik_period"]))
+        period=cfg["control"]["diff_ik_period"],
+        position_limits=(control.plant.GetPositionLowerLimits(), control.plant.GetPositionUpperLimits())))
     builder.Connect(ik.GetOutputPort("commanded_position"), targets.GetInputPort("arm_position"))
     builder.Connect(ik.GetOutputPort("commanded_velocity"), targets.GetInputPort("arm_velocity"))
     builder.Connect(hand_motion.get_gripper_output_port(), targets.GetInputPort("gripper_command"))
-    params = builder.AddNamedSystem("control_parameters", ConstantValueSource(
-        Value(control_parameters or default_control_parameters(cfg))))
     builder.Connect(params.get_output_port(), targets.GetInputPort("control_parameters"))
     builder.Connect(targets.GetOutputPort("desired_state"), plant.get_desired_state_input_port(g1))
     gravity = builder.AddNamedSystem("gravity_compensation", GravityCompensation(
@@ -370,6 +394,8 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
     for side in ARMS:
         builder.Connect(hand_motion.get_pose_output_port(side), telemetry.GetInputPort(f"X_WD_{side}"))
         builder.Connect(compliant[side], telemetry.GetInputPort(f"X_WC_{side}"))
+        builder.Connect(impedance[side].get_virtual_force_output_port(), telemetry.GetInputPort(f"F_virtual_{side}"))
+        builder.Connect(estimators[side].get_F_ext_output_port(), telemetry.GetInputPort(f"F_est_{side}"))
     builder.Connect(finger_q.get_output_port(), telemetry.GetInputPort("gripper_state"))
     logger = LogVectorOutput(telemetry.get_output_port(), builder, publish_period=cfg["control"]["diff_ik_period"] * 2)
     logger.set_name("telemetry_log")

@@ -43,12 +43,17 @@ class JointTargets(LeafSystem):
     """
 
     def __init__(self, *, hold_positions, active_indices, finger_indices: dict[str, list[int]],
-                 actuator_order, open_angle: float, period: float):
+                 actuator_order, open_angle: float, period: float, position_limits=None):
         super().__init__()
         self._hold = np.asarray(hold_positions, dtype=float).copy()
         self._active = np.asarray(active_indices, dtype=int)
         self._fingers = {side: np.asarray(finger_indices[side], dtype=int) for side in ARMS}
         self._open = float(open_angle)
+        # Targets are clipped into the joint limits (differential IK does not know them; a
+        # PD target beyond a limit would only press the joint into its stop).
+        n_all = len(self._hold)
+        lo, hi = (np.full(n_all, -np.inf), np.full(n_all, np.inf)) if position_limits is None else position_limits
+        self._lo, self._hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
         # actuator k drives the robot position actuator_order[k]
         self._order = np.asarray(actuator_order, dtype=int)
         n_active = len(self._active)
@@ -71,7 +76,7 @@ class JointTargets(LeafSystem):
     def compute(self, context) -> np.ndarray:
         q = self._hold.copy()
         v = np.zeros_like(q)
-        q[self._active] = self._q_port.Eval(context)
+        q[self._active] = np.clip(self._q_port.Eval(context), self._lo[self._active], self._hi[self._active])
         v[self._active] = self._v_port.Eval(context)
         command = self._g_port.Eval(context)
         params: ControlParameters = self._p_port.Eval(context)

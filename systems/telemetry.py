@@ -60,12 +60,18 @@ class Telemetry(LeafSystem):
         - X_WC_left
         - X_WC_right
         - gripper_state
+        - F_virtual_left
+        - F_virtual_right
+        - F_est_left
+        - F_est_right
         output_ports:
         - telemetry
 
     Columns are listed by ``columns()``: per arm desired (``*_des_*``), compliant
     (``*_cmd_*``) and measured (``*_act_*``) hand positions, the measured contact force
-    on the gripper (``*_f_hand_*``, world frame), finger angle; per tracked object the
+    on the gripper (``*_f_hand_*``, world frame: the true contact force), finger angle, the
+    impedance law's virtual force (``*_f_virtual_*``) and the estimated external force
+    (``*_f_est_*``); per tracked object the
     peak single-contact force magnitude on it (``*_force``) and its position.
     """
 
@@ -85,6 +91,7 @@ class Telemetry(LeafSystem):
             for kind in ("des", "cmd", "act"):
                 self._columns += [f"{side}_{kind}_{a}" for a in "xyz"]
             self._columns += [f"{side}_f_hand_{a}" for a in "xyz"] + [f"{side}_finger"]
+            self._columns += [f"{side}_f_virtual_{a}" for a in "xyz"] + [f"{side}_f_est_{a}" for a in "xyz"]
         for name in self._objects:
             self._columns += [f"{name}_force", f"{name}_x", f"{name}_y", f"{name}_z"]
 
@@ -93,6 +100,8 @@ class Telemetry(LeafSystem):
         self._desired = {s: self.DeclareAbstractInputPort(f"X_WD_{s}", Value(RigidTransform())) for s in ARMS}
         self._compliant = {s: self.DeclareAbstractInputPort(f"X_WC_{s}", Value(RigidTransform())) for s in ARMS}
         self._gripper_state = self.DeclareVectorInputPort("gripper_state", 2)
+        self._virtual = {s: self.DeclareVectorInputPort(f"F_virtual_{s}", 3) for s in ARMS}
+        self._estimate = {s: self.DeclareVectorInputPort(f"F_est_{s}", 3) for s in ARMS}
         self.DeclareVectorOutputPort("telemetry", len(self._columns), self._calc)
 
     def columns(self) -> list[str]:
@@ -111,6 +120,7 @@ class Telemetry(LeafSystem):
             row += list(X_WH.translation())
             f_hand = sum((forces[b] for b in self._hand_body_sets[side] if b in forces), np.zeros(3))
             row += list(f_hand) + [fingers[i]]
+            row += list(self._virtual[side].Eval(context)) + list(self._estimate[side].Eval(context))
         for name, b in self._objects.items():
             row += [peak.get(b, 0.0), *poses[b].translation()]
         output.SetFromVector(row)

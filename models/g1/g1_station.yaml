@@ -68,6 +68,16 @@ control:
   default_D: [2.0, 2.0, 2.0]    # paper scale
   default_gripper_angle: 0.30   # rad
 
+# Cartesian impedance law (systems/impedance.py) and external-force estimator
+# (systems/force_estimator.py). K, D come in the databases' (paper's) scale and map to SI
+# by K_SI = k_si_per_unit * K, D_SI = d_si_per_unit * D.
+impedance:
+  period: 0.02                  # s, 50 Hz as in the paper
+  virtual_mass: 1.0             # kg per axis, fixed
+  k_si_per_unit: 100.0          # N/m per paper unit
+  d_si_per_unit: 20.0           # N s/m per paper unit
+  observer_gain: 50.0           # 1/s: the estimate lags with time constant 20 ms
+
 # Head RGB-D camera on the URDF's d435_link (x forward, z up; the optical frame is
 # rotated to Drake's camera convention, z forward, y down). RealSense D435 colour
 # stream at 640 x 480: fx = fy = 615 px (55 x 42 deg field of view).

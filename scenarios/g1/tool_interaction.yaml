@@ -1,10 +1,11 @@
 # Tool interaction: the fork starts in the right hand (handle between the fingers, tines
 # along the hand's x axis); the hand tilts the tines down over the cheese, pokes 1.5 cm
-# into it twice and withdraws. Tine tips sit 12 cm along the hand's x axis from H.
+# into it twice and withdraws. Tine tips sit 9 cm along the hand's x axis from H; the
+# hand pitch stays at 0.8 rad, inside the G1's wrist-pitch range for this reach.
 description: Poke the block of cheese with the fork held in the right hand.
 objects:
   - {name: cheese_block, model: cheese_block.sdf, xyz: [-0.17, -0.10, 0.0], fixed: true}
-  - {name: fork, model: fork.sdf, xyz: [0.03, 0.0, 0.0], relative_to: right_hand}
+  - {name: fork, model: fork.sdf, xyz: [0.0, 0.0, 0.0], relative_to: right_hand}
 initial_posture:  # the right hand holds the tool in the camera's view
   right_shoulder_pitch_joint: -0.4
   right_shoulder_roll_joint: 0.0
@@ -14,12 +15,12 @@ initial_posture:  # the right hand holds the tool in the camera's view
   right_finger_b_joint: 0.33
 right:
   waypoints:
-    - {t: 1.5, xyz: [-0.055, 0.0, 0.20], rpy: [0, 1.1, 0], relative_to: cheese_block}
-    - {t: 2.5, xyz: [-0.055, 0.0, 0.16], rpy: [0, 1.1, 0], relative_to: cheese_block}
-    - {t: 3.0, xyz: [-0.055, 0.0, 0.142], rpy: [0, 1.1, 0], relative_to: cheese_block}
-    - {t: 3.6, xyz: [-0.055, 0.0, 0.20], rpy: [0, 1.1, 0], relative_to: cheese_block}
-    - {t: 4.4, xyz: [-0.045, 0.02, 0.142], rpy: [0, 1.1, 0], relative_to: cheese_block}
-    - {t: 5.0, xyz: [-0.045, 0.02, 0.22], rpy: [0, 1.1, 0], relative_to: cheese_block}
+    - {t: 1.5, xyz: [-0.063, 0.0, 0.12], rpy: [0, 0.8, 0], relative_to: cheese_block}
+    - {t: 2.5, xyz: [-0.063, 0.0, 0.11], rpy: [0, 0.8, 0], relative_to: cheese_block}
+    - {t: 3.0, xyz: [-0.063, 0.0, 0.10], rpy: [0, 0.8, 0], relative_to: cheese_block}
+    - {t: 3.6, xyz: [-0.063, 0.0, 0.12], rpy: [0, 0.8, 0], relative_to: cheese_block}
+    - {t: 4.4, xyz: [-0.053, 0.02, 0.10], rpy: [0, 0.8, 0], relative_to: cheese_block}
+    - {t: 5.0, xyz: [-0.053, 0.02, 0.12], rpy: [0, 0.8, 0], relative_to: cheese_block}
   close_at: [-1.0]
 duration: 6.0
 seed: 8
