@@ -18,6 +18,7 @@ from common.errors import UserError
 # Modules contributing sub-commands, in the order they appear in --help.
 COMMAND_MODULES = [
     "diagrams.g1_cli",
+    "rag.cli",
 ]
 
 

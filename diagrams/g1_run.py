@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import dataclasses
 import json
 import logging
 import os
@@ -22,6 +23,7 @@ from PIL import Image
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 
+from diagrams.g1_outcomes import active_arms, all_arm_metrics, evaluate_outcomes
 from diagrams.g1_scenario import Instance, load_scenario, sample_instance, with_overrides
 from diagrams.g1_tabletop import G1Station, build_g1_station
 from systems.types import ARMS
@@ -88,6 +90,51 @@ def tracking_summary(cols: list[str], rows: np.ndarray) -> dict:
     return out
 
 
+def outcome_summary(scenario, cols, rows, *, ok: bool) -> dict:
+    """success (all outcome checks pass, and the run completed), the per-check results,
+    and the paper's control metrics: top level for the first active arm (right before
+    left), all active arms under `arms`."""
+    if len(rows) == 0:
+        return {"success": False, "outcomes": []}
+    result = evaluate_outcomes(scenario.outcomes, cols, rows)
+    arms = all_arm_metrics(scenario, cols, rows)
+    out = {"success": bool(ok and result["success"]), "outcomes": result["checks"], "arms": arms}
+    primary = active_arms(scenario)
+    if primary:
+        out.update(arms[primary[0]])
+        out["primary_arm"] = primary[0]
+    return out
+
+
+def write_plots(record_dir: Path, scenario, cols, rows) -> None:
+    """z_tracking.png (desired, compliant, measured hand z) and forces.png (virtual,
+    estimated, true contact normal force) for every active arm."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    if len(rows) == 0:
+        return
+    c = {name: rows[:, i] for i, name in enumerate(cols)}
+    arms = active_arms(scenario) or ["right"]
+    for fname, series, ylabel in (
+        ("z_tracking.png", (("des_z", "desired"), ("cmd_z", "compliant (impedance)"), ("act_z", "measured")), "hand z [m]"),
+        ("forces.png", (("f_virtual_z", "virtual K e + D ė"), ("f_est_z", "estimated (momentum observer)"),
+                        ("f_hand_z", "true contact (plant)")), "normal force on the hand [N]"),
+    ):
+        fig, axes = plt.subplots(len(arms), 1, figsize=(9, 3.2 * len(arms)), squeeze=False, sharex=True)
+        for ax, side in zip(axes[:, 0], arms):
+            for key, label in series:
+                ax.plot(c["time"], c[f"{side}_{key}"], label=label, lw=1.3)
+            ax.set_ylabel(ylabel)
+            ax.set_title(f"{side} arm")
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=8)
+        axes[-1, 0].set_xlabel("time [s]")
+        fig.tight_layout()
+        fig.savefig(record_dir / fname, dpi=110)
+        plt.close(fig)
+
+
 def write_csv(path: Path, cols: list[str], rows: np.ndarray) -> None:
     with open(path, "w") as f:
         f.write(",".join(cols) + "\n")
@@ -104,12 +151,26 @@ class RunResult:
     rows: np.ndarray    # timeseries samples
 
 
+def selection_summary(station: G1Station, context) -> dict:
+    """What perception and retrieval chose (the values the controller ran with)."""
+    out = {}
+    params = station.params_port.Eval(station.params_port.get_system().GetMyContextFromRoot(context))
+    out["control_parameters"] = dataclasses.asdict(params)
+    for key in ("vlm", "rag_selector"):
+        system = station.perception.get(key)
+        if key == "rag_selector" and system is not None:
+            port = system.get_task_inference_input_port()
+            task = port.Eval(system.GetMyContextFromRoot(context))
+            out["task_inference"] = dataclasses.asdict(task)
+    return out
+
+
 def run_instance(instance: Instance, *, record_dir: Path | None = None, duration: float | None = None,
-                 control_parameters=None, name: str = "") -> RunResult:
+                 control_parameters=None, source=None, name: str = "") -> RunResult:
     """Simulates `instance`; the summary is also written to record_dir."""
     duration = float(duration if duration is not None else instance.scenario.duration)
     meshcat = Meshcat() if record_dir is not None else None
-    station = build_g1_station(instance, meshcat=meshcat, control_parameters=control_parameters)
+    station = build_g1_station(instance, meshcat=meshcat, control_parameters=control_parameters, source=source)
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
     station.initialize_context(context)
@@ -141,20 +202,27 @@ def run_instance(instance: Instance, *, record_dir: Path | None = None, duration
         })
         cols, rows = timeseries(station, context)
         summary["tracking"] = tracking_summary(cols, rows)
+        summary.update(outcome_summary(instance.scenario, cols, rows, ok=summary["status"] == "ok"))
+        try:
+            summary.update(selection_summary(station, context))
+        except Exception as e:  # noqa: BLE001 - a failed run may not get this far
+            log.debug("no selection summary: %s", e)
         if record_dir is not None:
             write_csv(record_dir / "timeseries.csv", cols, rows)
+            write_plots(record_dir, instance.scenario, cols, rows)
             station.meshcat_visualizer.StopRecording()
             station.meshcat_visualizer.PublishRecording()
             (record_dir / "recording.html").write_text(meshcat.StaticHtml())
             summary["files"] = sorted(p.name for p in record_dir.iterdir()) + ["summary.json"]
-            (record_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            (record_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     return RunResult(summary=summary, station=station, context=context, columns=cols, rows=rows)
 
 
 def run_scenario(name: str, *, seed: int | None = None, duration: float | None = None,
-                 record_dir: Path | None = None, control_parameters=None) -> RunResult:
+                 record_dir: Path | None = None, control_parameters=None, source=None) -> RunResult:
     scenario = load_scenario(name)
     if duration is not None:
         scenario = with_overrides(scenario, duration=duration)
     instance = sample_instance(scenario, seed)
-    return run_instance(instance, record_dir=record_dir, control_parameters=control_parameters, name=name)
+    return run_instance(instance, record_dir=record_dir, control_parameters=control_parameters,
+                        source=source, name=name)

@@ -87,6 +87,45 @@ class Randomization:
     light_direction: float = 0.3
 
 
+OUTCOME_KINDS = ("contact_kept", "force_band", "max_force", "peak_force_band", "placed", "lifted")
+
+
+@dataclass(kw_only=True)
+class OutcomeCheck:
+    # What to check, measured from the plant (diagrams/g1_outcomes.py):
+    #   contact_kept     the arm's gripper is in contact (> 0.2 N) for >= `fraction` of the
+    #                    window, and (if `max` is set) its peak normal force stays <= max;
+    #   force_band       the normal force on the arm's gripper is in [min, max] for
+    #                    >= `fraction` of the window (pressing);
+    #   max_force        the object's peak single-contact force stays <= max (crush threshold);
+    #   peak_force_band  the object's peak contact force lies in [min, max] (poking);
+    #   placed           at the end the object is within `radius` of the fixture `zone`
+    #                    (xy) and tilted at most `max_tilt_deg` from its start;
+    #   lifted           the object rises >= `height` and stays up, moving <= `max_slip`,
+    #                    for `hold` seconds.
+    kind: str = ""
+    # The scene object checked (all kinds but contact_kept and force_band).
+    object: str = ""
+    # The arm whose gripper force is checked (contact_kept, force_band).
+    arm: str = "right"
+    # [t0, t1] in seconds; empty: the whole run.
+    window: list[float] = field(default_factory=list)
+    # Force bounds [N] (NaN: unused).
+    min: float = float("nan")
+    max: float = float("nan")
+    # Fraction of the window's samples that must satisfy the check.
+    fraction: float = 0.9
+    # placed: the fixture whose position is the zone's centre, and the radius [m].
+    zone: str = ""
+    radius: float = 0.05
+    # placed: largest tilt change [deg].
+    max_tilt_deg: float = 20.0
+    # lifted: minimum rise [m], hold time [s], largest motion while held [m].
+    height: float = 0.10
+    hold: float = 2.0
+    max_slip: float = 0.01
+
+
 @dataclass(kw_only=True)
 class GroundTruth:
     # The task this scene shows (for evaluation only; never given to the controller).
@@ -118,6 +157,8 @@ class Scenario:
     randomization: Randomization = field(default_factory=Randomization)
     # What this scene is (evaluation only).
     ground_truth: GroundTruth = field(default_factory=GroundTruth)
+    # What success means for this scene, measured from the plant (evaluation only).
+    outcomes: list[OutcomeCheck] = field(default_factory=list)
 
     def arm(self, side: str) -> ArmMotion:
         return {"left": self.left, "right": self.right}[side]
@@ -235,6 +276,22 @@ def validate(s: Scenario, path: Path) -> None:
                 raise UserError(f"{where}: {side}.waypoints[{i}]: xyz and rpy need 3 numbers")
             if w.relative_to not in frames - {"left_hand", "right_hand"} and w.relative_to not in names:
                 raise UserError(f"{where}: {side}.waypoints[{i}].relative_to: {w.relative_to!r} is not a frame or object")
+    for i, c in enumerate(s.outcomes):
+        if c.kind not in OUTCOME_KINDS:
+            raise UserError(f"{where}: outcomes[{i}].kind: {c.kind!r} not in {list(OUTCOME_KINDS)}")
+        if c.kind in ("contact_kept", "force_band"):
+            if c.arm not in ("left", "right"):
+                raise UserError(f"{where}: outcomes[{i}].arm: {c.arm!r} is not left or right")
+        elif c.object not in names:
+            raise UserError(f"{where}: outcomes[{i}].object: {c.object!r} is not a scene object")
+        if c.kind == "placed" and c.zone not in names:
+            raise UserError(f"{where}: outcomes[{i}].zone: {c.zone!r} is not a scene object")
+        if c.kind in ("force_band", "peak_force_band") and not (c.min <= c.max):
+            raise UserError(f"{where}: outcomes[{i}]: needs min <= max, got [{c.min}, {c.max}]")
+        if c.kind == "max_force" and not c.max > 0:
+            raise UserError(f"{where}: outcomes[{i}].max: needs a positive force, got {c.max}")
+        if c.window and (len(c.window) != 2 or c.window[0] > c.window[1]):
+            raise UserError(f"{where}: outcomes[{i}].window: needs [t0, t1] with t0 <= t1, got {c.window}")
 
 
 @dataclass(frozen=True, kw_only=True)

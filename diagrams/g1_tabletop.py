@@ -76,7 +76,7 @@ from systems.impedance import CartesianImpedance
 from systems.hand_motion import ArmPlan, HandMotionSource
 from systems.joint_targets import JointTargets
 from systems.telemetry import Telemetry
-from systems.types import ARMS, ArmParameters, ControlParameters
+from systems.types import ARMS, ArmParameters, ControlParameters, TaskInference
 
 log = logging.getLogger(__name__)
 
@@ -245,6 +245,8 @@ class G1Station:
     X_WO: dict  # object name -> initial pose in world
     initial_hand_poses: dict
     free_objects: list
+    params_port: object  # the output port carrying ControlParameters
+    perception: dict     # "vlm", "rag_selector" systems when present
     meshcat_visualizer: object = None
     extra: dict = field(default_factory=dict)
 
@@ -259,9 +261,87 @@ class G1Station:
         ik.set_initial_position(ik.GetMyMutableContextFromRoot(root_context), self.control.q0)
 
 
+@dataclass(frozen=True, kw_only=True)
+class ParameterSource:
+    """Where the task, the gains and the gripper angle come from.
+
+    * ``vlm`` ("embedded" or "hf:DIR"): the head camera image → VlmClassifier → RagSelector
+      (the paper's pipeline);
+    * ``label``: a pinned task label (``--label``) → RagSelector;
+    * neither: ``pinned`` parameters, constant (``--gains``/``--gripper-angle`` on the
+      station defaults).
+    ``pins`` (a function ControlParameters → ControlParameters) overrides fields of what
+    retrieval selected, e.g. fixed gains for a baseline with the retrieved gripper angle.
+    """
+
+    vlm: str | None = None
+    label: str | None = None
+    pinned: ControlParameters | None = None
+    pins: object = None
+    trust_remote_code: bool = False
+
+
+class _ParameterPins(LeafSystem):
+    """Applies fixed overrides (``pins``) to the control parameters on its input.
+
+    .. pydrake_system::
+
+        name: ParameterPins
+        input_ports:
+        - control_parameters
+        output_ports:
+        - control_parameters
+    """
+
+    def __init__(self, *, pins):
+        super().__init__()
+        self._pins = pins
+        self._in = self.DeclareAbstractInputPort("control_parameters", Value(default_control_parameters(
+            load_station_config())))
+        self.DeclareAbstractOutputPort(
+            "control_parameters", lambda: Value(default_control_parameters(load_station_config())),
+            lambda context, value: value.set_value(self._pins(self._in.Eval(context))))
+
+
+def add_parameter_source(builder, source: ParameterSource, cfg: dict, sensor):
+    """Adds the systems that produce ControlParameters; returns (output port, systems)."""
+    systems = {}
+    if source.vlm is None and source.label is None:
+        params = builder.AddNamedSystem("control_parameters", ConstantValueSource(
+            Value(source.pinned or default_control_parameters(cfg))))
+        return params.get_output_port(), systems
+    from rag.retrieval import default_retriever
+    from systems.rag_selector import RagSelector
+    if source.vlm is not None:
+        from systems.vlm_classifier import make_vlm_classifier
+        if sensor is None:
+            raise UserError("--vlm needs the head camera")
+        vlm = builder.AddSystem(make_vlm_classifier(source.vlm, trust_remote_code=source.trust_remote_code))
+        builder.Connect(sensor.color_image_output_port(), vlm.GetInputPort("color_image"))
+        task_port = vlm.GetOutputPort("task_inference")
+        systems["vlm"] = vlm
+    else:
+        pinned = builder.AddNamedSystem("pinned_label", ConstantValueSource(Value(TaskInference(
+            label=source.label, confidence=1.0, source="pinned"))))
+        task_port = pinned.get_output_port()
+    selector = builder.AddSystem(RagSelector(retriever=default_retriever()))
+    builder.Connect(task_port, selector.get_task_inference_input_port())
+    systems["rag_selector"] = selector
+    out = selector.get_control_parameters_output_port()
+    if source.pins is not None:
+        pins = builder.AddNamedSystem("parameter_pins", _ParameterPins(pins=source.pins))
+        builder.Connect(out, pins.get_input_port())
+        out = pins.get_output_port()
+    return out, systems
+
+
 def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: ControlParameters | None = None,
-                     camera: bool = True, cfg: dict | None = None) -> G1Station:
+                     source: ParameterSource | None = None, camera: bool = True,
+                     cfg: dict | None = None) -> G1Station:
+    """`control_parameters` is shorthand for ParameterSource(pinned=control_parameters)."""
     cfg = cfg or load_station_config()
+    if source is None:
+        source = ParameterSource(pinned=control_parameters)
     scenario = instance.scenario
     builder = DiagramBuilder()
     pc = cfg["plant"]
@@ -321,8 +401,8 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
     hand_motion = builder.AddNamedSystem("hand_motion", HandMotionSource(
         plans=plans, gripper_ramp=cfg["control"]["gripper_ramp"]))
 
-    params = builder.AddNamedSystem("control_parameters", ConstantValueSource(
-        Value(control_parameters or default_control_parameters(cfg))))
+    sensor = add_head_camera(builder, plant, scene_graph, g1, cfg, instance) if camera or source.vlm else None
+    params_port, perception = add_parameter_source(builder, source, cfg, sensor)
 
     # Compliance: per arm, an external-force estimate from the joint controllers' torques
     # drives the virtual mass-spring-damper between desired and compliant hand pose.
@@ -339,7 +419,7 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
         imp = builder.AddSystem(CartesianImpedance(
             arm=side, virtual_mass=ic["virtual_mass"], period=ic["period"], k_scale=ic["k_si_per_unit"],
             d_scale=ic["d_si_per_unit"], X_WC_initial=hands0[f"{side}_hand"], name=f"impedance_{side}"))
-        builder.Connect(params.get_output_port(), imp.get_control_parameters_input_port())
+        builder.Connect(params_port, imp.get_control_parameters_input_port())
         builder.Connect(hand_motion.get_pose_output_port(side), imp.get_X_WD_input_port())
         builder.Connect(est.get_F_ext_output_port(), imp.get_F_ext_input_port())
         compliant[side] = imp.get_X_WC_output_port()
@@ -369,14 +449,13 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
     builder.Connect(ik.GetOutputPort("commanded_position"), targets.GetInputPort("arm_position"))
     builder.Connect(ik.GetOutputPort("commanded_velocity"), targets.GetInputPort("arm_velocity"))
     builder.Connect(hand_motion.get_gripper_output_port(), targets.GetInputPort("gripper_command"))
-    builder.Connect(params.get_output_port(), targets.GetInputPort("control_parameters"))
+    builder.Connect(params_port, targets.GetInputPort("control_parameters"))
     builder.Connect(targets.GetOutputPort("desired_state"), plant.get_desired_state_input_port(g1))
     gravity = builder.AddNamedSystem("gravity_compensation", GravityCompensation(
         control_plant=control.plant, actuator_order=actuator_order, period=cfg["control"]["diff_ik_period"]))
     builder.Connect(plant.get_state_output_port(g1), gravity.GetInputPort("robot_state"))
     builder.Connect(gravity.GetOutputPort("actuation"), plant.get_actuation_input_port(g1))
 
-    sensor = add_head_camera(builder, plant, scene_graph, g1, cfg, instance) if camera else None
 
     # Telemetry: measured finger angle = finger a of each hand.
     finger_q = builder.AddNamedSystem("finger_angles", _FingerAngles(plant=plant, g1=g1))
@@ -413,7 +492,8 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
                      instance=instance, logger=logger, telemetry=telemetry, camera=sensor,
                      hand_motion=hand_motion, object_bodies=object_bodies, X_WO=X_WO,
                      initial_hand_poses=hands0,
-                     free_objects=[o.name for o in scenario.objects if not o.fixed], meshcat_visualizer=visualizer)
+                     free_objects=[o.name for o in scenario.objects if not o.fixed],
+                     params_port=params_port, perception=perception, meshcat_visualizer=visualizer)
 
 
 def camera_pose_in_body(instance: Instance) -> RigidTransform:

@@ -72,7 +72,8 @@ class Telemetry(LeafSystem):
     on the gripper (``*_f_hand_*``, world frame: the true contact force), finger angle, the
     impedance law's virtual force (``*_f_virtual_*``) and the estimated external force
     (``*_f_est_*``); per tracked object the
-    peak single-contact force magnitude on it (``*_force``) and its position.
+    peak single-contact force magnitude on it (``*_force``), its position and its tilt
+    (angle between its z axis and the world's, degrees).
     """
 
     def __init__(self, *, plant, hand_bodies: dict[str, list], hand_frames: dict, objects: dict):
@@ -93,7 +94,7 @@ class Telemetry(LeafSystem):
             self._columns += [f"{side}_f_hand_{a}" for a in "xyz"] + [f"{side}_finger"]
             self._columns += [f"{side}_f_virtual_{a}" for a in "xyz"] + [f"{side}_f_est_{a}" for a in "xyz"]
         for name in self._objects:
-            self._columns += [f"{name}_force", f"{name}_x", f"{name}_y", f"{name}_z"]
+            self._columns += [f"{name}_force", f"{name}_x", f"{name}_y", f"{name}_z", f"{name}_tilt"]
 
         self._poses = self.DeclareAbstractInputPort("body_poses", Value([RigidTransform()]))
         self._contacts = self.DeclareAbstractInputPort("contact_results", Value(ContactResults()))
@@ -122,5 +123,7 @@ class Telemetry(LeafSystem):
             row += list(f_hand) + [fingers[i]]
             row += list(self._virtual[side].Eval(context)) + list(self._estimate[side].Eval(context))
         for name, b in self._objects.items():
-            row += [peak.get(b, 0.0), *poses[b].translation()]
+            z_axis = poses[b].rotation().matrix()[:, 2]
+            tilt = float(np.degrees(np.arccos(np.clip(z_axis[2], -1.0, 1.0))))
+            row += [peak.get(b, 0.0), *poses[b].translation(), tilt]
         output.SetFromVector(row)

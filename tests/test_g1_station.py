@@ -189,3 +189,25 @@ def test_render_with_other_seed_moves_the_objects(tmp_path):
     pa = json.loads(a.with_suffix(".json").read_text())["objects"][0]["xyz"]
     pb = json.loads(b.with_suffix(".json").read_text())["objects"][0]["xyz"]
     assert not np.allclose(pa, pb)
+
+
+def test_pinned_label_goes_through_retrieval_to_the_controller(tmp_path, capsys):
+    out = tmp_path / "rec"
+    code = app.main(["run", "g1/grasp_lift", "--label", "grasp the wooden block and lift it",
+                     "--duration", "0.3", "--record", str(out)])
+    assert code in (0, 1)  # a 0.3 s run cannot lift the block: success is False, the run itself is ok
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "ok"
+    cp = summary["control_parameters"]
+    assert cp["impedance_id"] == "grasp_lift" and cp["gripper_id"] == "wooden_block" and not cp["abstained"]
+    assert summary["task_inference"]["source"] == "pinned"
+    assert (out / "z_tracking.png").exists() and (out / "forces.png").exists()
+
+
+def test_gains_override_retrieved_parameters_but_keep_the_gripper_angle(tmp_path):
+    out = tmp_path / "rec"
+    app.main(["run", "g1/grasp_lift", "--label", "grasp the wooden block from the table and lift it",
+              "--gains", "right:9,2", "--duration", "0.2", "--record", str(out)])
+    cp = json.loads((out / "summary.json").read_text())["control_parameters"]
+    assert cp["right"]["K"] == [9.0, 9.0, 9.0] and cp["right"]["D"] == [2.0, 2.0, 2.0]
+    assert cp["gripper_id"] == "wooden_block" and cp["right"]["gripper_angle"] == pytest.approx(0.16)

@@ -21,3 +21,6 @@ ground_truth:
   task_label: apply pressure with the massage ball
   impedance_id: apply_pressure
   gripper_id: massage_ball
+outcomes:
+  # the pressing force on the hand stays in the massage band while pressing
+  - {kind: force_band, arm: right, window: [4.7, 6.0], min: 2.0, max: 10.0, fraction: 0.8}

@@ -40,3 +40,9 @@ ground_truth:
   task_label: bimanual placement of an egg and a sauce bottle
   impedance_id: dual_placement
   gripper_id: egg_and_sauce_bottle
+outcomes:
+  # egg intact: peak contact force below the shell's failure load. A hen's egg breaks at
+  # about 25-45 N between flat plates; 25 N is the conservative end.
+  - {kind: max_force, object: egg, max: 25.0}
+  - {kind: placed, object: egg, zone: egg_plate, radius: 0.05, max_tilt_deg: 20}
+  - {kind: placed, object: sauce_bottle, zone: bottle_plate, radius: 0.05, max_tilt_deg: 20}

@@ -17,3 +17,6 @@ ground_truth:
   task_label: follow an irregular surface with the right hand
   impedance_id: follow_surface
   gripper_id: closed_empty
+outcomes:
+  # contact kept along the sweep, without ploughing through the bumps
+  - {kind: contact_kept, arm: right, window: [2.2, 5.5], fraction: 0.9, max: 15.0}

@@ -16,3 +16,5 @@ ground_truth:
   task_label: grasp the wooden block from the table and lift it
   impedance_id: grasp_lift
   gripper_id: wooden_block
+outcomes:
+  - {kind: lifted, object: wooden_block, height: 0.10, hold: 2.0, max_slip: 0.01}

@@ -17,3 +17,7 @@ ground_truth:
   task_label: lift the paper cup with the left hand
   impedance_id: lift_paper_cup
   gripper_id: paper_cup
+outcomes:
+  - {kind: lifted, object: paper_cup, height: 0.10, hold: 2.0, max_slip: 0.01}
+  # a thin-walled paper cup buckles at roughly 5-10 N of side load
+  - {kind: max_force, object: paper_cup, max: 6.0}

@@ -16,3 +16,5 @@ ground_truth:
   task_label: lift the plush toy with the left hand
   impedance_id: lift_plush_toy
   gripper_id: plush_toy
+outcomes:
+  - {kind: lifted, object: plush_toy, height: 0.10, hold: 2.0, max_slip: 0.01}

@@ -17,3 +17,7 @@ ground_truth:
   task_label: pick up the ripe tomato
   impedance_id: pick_tomato
   gripper_id: tomato
+outcomes:
+  - {kind: lifted, object: tomato, height: 0.10, hold: 2.0, max_slip: 0.01}
+  # a ripe tomato bruises from about 15 N of squeeze
+  - {kind: max_force, object: tomato, max: 15.0}

@@ -1,5 +1,5 @@
 # Tool interaction: the fork starts in the right hand (handle between the fingers, tines
-# along the hand's x axis); the hand tilts the tines down over the cheese, pokes 1.5 cm
+# along the hand's x axis); the hand tilts the tines down over the cheese, pokes 3 cm
 # into it twice and withdraws. Tine tips sit 9 cm along the hand's x axis from H; the
 # hand pitch stays at 0.8 rad, inside the G1's wrist-pitch range for this reach.
 description: Poke the block of cheese with the fork held in the right hand.
@@ -17,9 +17,9 @@ right:
   waypoints:
     - {t: 1.5, xyz: [-0.063, 0.0, 0.12], rpy: [0, 0.8, 0], relative_to: cheese_block}
     - {t: 2.5, xyz: [-0.063, 0.0, 0.11], rpy: [0, 0.8, 0], relative_to: cheese_block}
-    - {t: 3.0, xyz: [-0.063, 0.0, 0.10], rpy: [0, 0.8, 0], relative_to: cheese_block}
+    - {t: 3.0, xyz: [-0.063, 0.0, 0.085], rpy: [0, 0.8, 0], relative_to: cheese_block}
     - {t: 3.6, xyz: [-0.063, 0.0, 0.12], rpy: [0, 0.8, 0], relative_to: cheese_block}
-    - {t: 4.4, xyz: [-0.053, 0.02, 0.10], rpy: [0, 0.8, 0], relative_to: cheese_block}
+    - {t: 4.4, xyz: [-0.053, 0.02, 0.085], rpy: [0, 0.8, 0], relative_to: cheese_block}
     - {t: 5.0, xyz: [-0.053, 0.02, 0.12], rpy: [0, 0.8, 0], relative_to: cheese_block}
   close_at: [-1.0]
 duration: 6.0
@@ -28,3 +28,6 @@ ground_truth:
   task_label: poke the food with a fork
   impedance_id: tool_interaction
   gripper_id: fork
+outcomes:
+  # a controlled poke: the fork's peak force on the cheese inside the band
+  - {kind: peak_force_band, object: cheese_block, min: 0.5, max: 8.0}

@@ -26,3 +26,6 @@ ground_truth:
   task_label: wipe the table with a sponge
   impedance_id: wipe_table
   gripper_id: sponge
+outcomes:
+  # the sponge keeps pressing on the table while wiping, without jamming
+  - {kind: contact_kept, arm: right, window: [2.1, 5.0], fraction: 0.9, max: 15.0}

@@ -1,0 +1,238 @@
+"""Calibration of the abstention thresholds on the calibration split of paraphrases
+(tests/data/retrieval_paraphrases_calib.jsonl; the benchmark's test split is never used).
+
+Method (deterministic, no randomness):
+
+1. Run retrieval without abstention on every calibration query and record, per query, the
+   stage-1 top-1 cosine s1, the stage-1 margin m1 (top-1 minus top-2) and the stage-2
+   margin m2. A query is *wrong* if it is accepted and either id differs from the expected
+   one; out-of-scope queries (ids null) are wrong whenever they are accepted.
+2. The rule: accept iff s1 >= t_s and m1 >= t_m and m2 >= t_g. Candidate values of each
+   threshold are the midpoints between consecutive distinct calibration values of its
+   statistic (plus "accept all"), so a chosen threshold sits halfway between the
+   calibration points it separates.
+3. Among all candidate triples, keep those whose conservative accepted-wrong rate
+   (wrong_accepted + 1) / (accepted + 1) is at most TARGET_WRONG_RATE, and choose the one
+   accepting the most correct in-scope queries; ties go to the larger thresholds (safer),
+   compared as (t_s, t_m, t_g).
+
+Each mode (two_stage, one_stage) is calibrated separately. `python -m rag.calibration
+--write` stores the result in rag/thresholds.py with fingerprints of what it was computed
+from; `load_thresholds` warns when the databases' indexed text or the split changed since.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import itertools
+import json
+import logging
+import pprint
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from common.errors import UserError
+from rag.schema import REPO_ROOT, Database
+
+log = logging.getLogger(__name__)
+
+CALIBRATION_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_paraphrases_calib.jsonl"
+TEST_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_paraphrases_test.jsonl"
+THRESHOLDS_MODULE = Path(__file__).resolve().parent / "thresholds.py"
+# Upper bound on the conservative rate of accepted-but-wrong answers on the calibration split.
+# A wrong answer can press an egg with pressing gains; an abstention only costs the task (the
+# fallback is compliant and open), so the bound is strict: with ~100 calibration queries it
+# admits no accepted-but-wrong calibration answer at all.
+TARGET_WRONG_RATE = 0.02
+
+
+@dataclass(frozen=True, kw_only=True)
+class Paraphrase:
+    text: str
+    impedance_id: str | None
+    gripper_id: str | None
+    style: str = ""
+
+
+def load_paraphrases(path: Path | str) -> list[Paraphrase]:
+    """JSON lines {"text", "impedance_id", "gripper_id"[, "style"]}; UserError names file:line."""
+    path = Path(path)
+    rows = []
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except OSError as e:
+        raise UserError(f"{path}: cannot read ({e.strerror})") from None
+    for n, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise UserError(f"{path}:{n}:{e.colno}: malformed JSON: {e.msg}") from None
+        if not isinstance(obj, dict) or not isinstance(obj.get("text"), str):
+            raise UserError(f"{path}:{n}: each line must be an object with a 'text' string")
+        for key in ("impedance_id", "gripper_id"):
+            if key not in obj:
+                raise UserError(f"{path}:{n}: missing field {key!r}")
+        rows.append(Paraphrase(text=obj["text"], impedance_id=obj["impedance_id"],
+                               gripper_id=obj["gripper_id"], style=obj.get("style", "")))
+    if not rows:
+        raise UserError(f"{path}: no paraphrases")
+    return rows
+
+
+@dataclass(frozen=True, kw_only=True)
+class Observation:
+    """What retrieval without abstention did on one paraphrase."""
+
+    s1: float
+    m1: float
+    s2: float
+    m2: float
+    in_scope: bool
+    correct: bool  # both ids right (False for every out-of-scope query)
+    impedance_correct: bool
+    gripper_correct: bool
+
+
+def observe(retriever, rows: list[Paraphrase], *, mode: str) -> list[Observation]:
+    from rag.retrieval import NO_ABSTENTION
+
+    out = []
+    for row in rows:
+        r = retriever.retrieve(row.text, mode=mode, thresholds=NO_ABSTENTION)
+        in_scope = row.impedance_id is not None
+        imp_ok = in_scope and r.impedance_stage.top.id == row.impedance_id
+        grip_ok = in_scope and r.gripper_stage.top.id == row.gripper_id
+        out.append(Observation(s1=r.impedance_stage.score, m1=r.impedance_stage.margin,
+                               s2=r.gripper_stage.score, m2=r.gripper_stage.margin,
+                               in_scope=in_scope, correct=imp_ok and grip_ok,
+                               impedance_correct=imp_ok, gripper_correct=grip_ok))
+    return out
+
+
+def _candidates(values: np.ndarray) -> np.ndarray:
+    v = np.unique(values)
+    mids = (v[:-1] + v[1:]) / 2.0
+    return np.concatenate([[-np.inf], mids])
+
+
+def calibrate(obs: list[Observation], *, target: float = TARGET_WRONG_RATE) -> dict:
+    """The thresholds (see the module docstring) and their calibration-split statistics."""
+    s1 = np.array([o.s1 for o in obs])
+    m1 = np.array([o.m1 for o in obs])
+    m2 = np.array([o.m2 for o in obs])
+    correct = np.array([o.correct for o in obs])
+    best = None
+    t_g = _candidates(m2)
+    pass_g = m2[None, :] >= t_g[:, None]  # (candidates, queries)
+    good_g = pass_g & correct[None, :]
+    for ts, tm in itertools.product(_candidates(s1), _candidates(m1)):
+        psm = (s1 >= ts) & (m1 >= tm)
+        if not psm.any():
+            continue
+        n_acc = (pass_g & psm).sum(axis=1)
+        n_good = (good_g & psm).sum(axis=1)
+        feasible = (n_acc - n_good + 1) / (n_acc + 1) <= target
+        for j in np.flatnonzero(feasible):
+            key = (int(n_good[j]), float(ts), float(tm), float(t_g[j]))
+            if best is None or key > best[0]:
+                best = (key, int(n_acc[j]), int(n_acc[j] - n_good[j]))
+    if best is None:
+        raise UserError(f"calibration: no thresholds reach an accepted-wrong rate <= {target}")
+    (n_good, ts, tm, tg), n_acc, wrong = best
+    n_in = sum(o.in_scope for o in obs)
+    return {
+        "impedance_min_score": float(max(ts, -1.0)),
+        "impedance_min_margin": float(max(tm, 0.0)),
+        "gripper_min_margin": float(max(tg, 0.0)),
+        "calibration": {
+            "queries": len(obs), "in_scope": n_in, "accepted": n_acc, "accepted_wrong": wrong,
+            "accepted_correct": n_good, "coverage_in_scope": round(n_good / max(n_in, 1), 4),
+            "target_wrong_rate": target,
+        },
+    }
+
+
+def fingerprints(*, impedance: Database, gripper: Database, split: Path = CALIBRATION_SPLIT) -> dict:
+    from rag.embedder import MODEL_NAME
+
+    return {
+        "impedance_text": impedance.text_fingerprint(),
+        "gripper_text": gripper.text_fingerprint(),
+        "calibration_split": hashlib.sha256(Path(split).read_bytes()).hexdigest(),
+        "model": MODEL_NAME,
+    }
+
+
+def run(*, retriever, split: Path = CALIBRATION_SPLIT) -> dict:
+    from rag.retrieval import MODES
+
+    rows = load_paraphrases(split)
+    result = {"method": "grid over midpoints, max coverage s.t. (wrong+1)/(accepted+1) <= target; see rag/calibration.py",
+              "fingerprints": fingerprints(impedance=retriever.impedance_db, gripper=retriever.gripper_db, split=split),
+              "modes": {}}
+    for mode in MODES:
+        result["modes"][mode] = calibrate(observe(retriever, rows, mode=mode))
+    return result
+
+
+def load_thresholds(*, impedance: Database, gripper: Database) -> dict:
+    """The stored thresholds, {mode: Thresholds}; logs a warning if they were computed from
+    other database text or another calibration split (run `python -m rag.calibration --write`)."""
+    from rag.retrieval import MODES, NO_ABSTENTION, Thresholds
+
+    try:
+        from rag.thresholds import CALIBRATION
+    except ImportError:
+        log.warning("rag/thresholds.py missing: retrieval will not abstain; run `python -m rag.calibration --write`")
+        return {m: NO_ABSTENTION for m in MODES}
+    stored = CALIBRATION["fingerprints"]
+    try:
+        current = fingerprints(impedance=impedance, gripper=gripper)
+    except OSError:  # calibration split not shipped: nothing to compare with
+        current = {}
+    changed = sorted(k for k, v in current.items() if stored.get(k) != v)
+    if changed:
+        log.warning("abstention thresholds were calibrated for other %s; run `python -m rag.calibration --write`",
+                    ", ".join(changed))
+    return {
+        m: Thresholds(impedance_min_score=t["impedance_min_score"], impedance_min_margin=t["impedance_min_margin"],
+                      gripper_min_margin=t["gripper_min_margin"])
+        for m, t in CALIBRATION["modes"].items()
+    }
+
+
+def write_module(result: dict, path: Path = THRESHOLDS_MODULE) -> None:
+    text = ('"""Abstention thresholds calibrated on tests/data/retrieval_paraphrases_calib.jsonl.\n\n'
+            'Generated by `python -m rag.calibration --write` (method: rag/calibration.py); do not edit.\n"""\n\n'
+            f"CALIBRATION = {pprint.pformat(result, width=100, sort_dicts=True)}\n")
+    path.write_text(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Calibrate the retrieval abstention thresholds.")
+    parser.add_argument("--write", action="store_true", help=f"write {THRESHOLDS_MODULE.name}")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    from rag.retrieval import NO_ABSTENTION, Retriever
+    from rag.schema import load_gripper, load_impedance
+
+    retriever = Retriever(impedance=load_impedance(), gripper=load_gripper(), thresholds=NO_ABSTENTION)
+    result = run(retriever=retriever)
+    print(json.dumps(result, indent=2))
+    if args.write:
+        write_module(result)
+        print(f"wrote {THRESHOLDS_MODULE}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)

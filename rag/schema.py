@@ -1,0 +1,311 @@
+"""The two parameter databases (databases/impedance.json, databases/gripper.json): typed
+entries, validated at load against the safety envelope of common/envelope.py.
+
+Every problem a user can cause ends in one `UserError` line that names the file and, where
+there is one, the entry and the field: malformed JSON (file, line, column), a missing or
+unknown field, a duplicate id, a gain that is NaN, negative or out of the envelope, an
+angle outside the finger joint's limits, an empty database.
+
+This module imports neither torch nor FAISS, so validating a database is cheap.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from common.envelope import D_MAX, K_MAX, check_gain_vector, check_gripper_angle
+from common.errors import UserError
+from systems.types import ARMS
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DATABASE_DIR = REPO_ROOT / "databases"
+IMPEDANCE_PATH = DATABASE_DIR / "impedance.json"
+GRIPPER_PATH = DATABASE_DIR / "gripper.json"
+
+IMPEDANCE_SCHEMA = "impedance/1"
+GRIPPER_SCHEMA = "gripper/1"
+# Material classes of gripper entries ("none" = nothing held).
+MATERIALS = ("none", "rigid", "soft", "deformable", "fragile")
+# Ids are what scenes, `app.py render` ground truth and tests refer to.
+ID_PATTERN = re.compile(r"^[a-z][a-z0-9_]*$")
+
+_TOP_KEYS = {"schema": True, "units": False, "entries": True}
+_IMPEDANCE_KEYS = {"id": True, "label": True, "description": True, "arms": True, "provenance": True}
+_GAIN_KEYS = {"K": True, "D": True}
+_GRIPPER_KEYS = {
+    "id": True, "label": True, "description": True, "material": True, "angle": True, "provenance": True,
+}
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArmGains:
+    """Validated translational gains of one arm, databases' (paper's) scale."""
+
+    K: tuple[float, float, float]
+    D: tuple[float, float, float]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ImpedanceEntry:
+    """One task of databases/impedance.json."""
+
+    # Stable identifier; for the G1 scenes it is the scene name.
+    id: str
+    # The semantic task label a VLM would produce.
+    label: str
+    # Rich text: what is held, how, what the motion is. Stage 2 queries with label + this.
+    description: str
+    # Gains of the arms the task uses (one or both of systems.types.ARMS).
+    arms: Mapping[str, ArmGains]
+    # Where the numbers come from ("source" is required, the rest free-form).
+    provenance: Mapping[str, Any]
+
+    @property
+    def index_text(self) -> str:
+        """The text embedded in the index for this entry."""
+        return f"{self.label}. {self.description}"
+
+
+@dataclass(frozen=True, kw_only=True)
+class GripperEntry:
+    """One object of databases/gripper.json."""
+
+    id: str
+    label: str
+    description: str
+    # Material class per arm holding it (one of MATERIALS).
+    material: Mapping[str, str]
+    # Finger closing angle per arm, radians, inside the envelope's joint limits.
+    angle: Mapping[str, float]
+    provenance: Mapping[str, Any]
+
+    @property
+    def index_text(self) -> str:
+        materials = ", ".join(sorted(set(self.material.values())))
+        return f"{self.label}. {self.description} Material: {materials}."
+
+
+@dataclass(frozen=True, kw_only=True)
+class Database:
+    """Validated entries of one file, in file order, with the file's identity."""
+
+    path: Path
+    kind: str  # "impedance" or "gripper"
+    entries: tuple
+    # sha256 of the raw file bytes (cache key).
+    sha256: str
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def ids(self) -> tuple[str, ...]:
+        return tuple(e.id for e in self.entries)
+
+    def get(self, entry_id: str):
+        for e in self.entries:
+            if e.id == entry_id:
+                return e
+        raise KeyError(entry_id)
+
+    def text_fingerprint(self) -> str:
+        """sha256 over (id, indexed text) of every entry: changes iff retrieval can change.
+        Gains and angles are not part of it, so recalibrating numbers keeps the
+        abstention calibration valid."""
+        h = hashlib.sha256()
+        for e in self.entries:
+            h.update(e.id.encode())
+            h.update(b"\0")
+            h.update(e.index_text.encode())
+            h.update(b"\0")
+        return h.hexdigest()
+
+
+# ---------------------------------------------------------------------------- helpers
+
+
+def _read_json(path: Path) -> tuple[Any, str]:
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise UserError(f"{path}: file not found") from None
+    except OSError as e:
+        raise UserError(f"{path}: cannot read ({e.strerror})") from None
+    try:
+        data = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise UserError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    except json.JSONDecodeError as e:
+        raise UserError(f"{path}:{e.lineno}:{e.colno}: malformed JSON: {e.msg}") from None
+    return data, hashlib.sha256(raw).hexdigest()
+
+
+def _check_keys(obj: Any, spec: Mapping[str, bool], *, where: str) -> None:
+    if not isinstance(obj, dict):
+        raise UserError(f"{where}: must be a JSON object, got {type(obj).__name__}")
+    missing = [k for k, required in spec.items() if required and k not in obj]
+    if missing:
+        raise UserError(f"{where}: missing field {missing[0]!r}")
+    unknown = sorted(set(obj) - set(spec))
+    if unknown:
+        raise UserError(f"{where}: unknown field {unknown[0]!r} (allowed: {', '.join(spec)})")
+
+
+def _text(obj: dict, key: str, *, where: str) -> str:
+    value = obj[key]
+    if not isinstance(value, str) or not value.strip():
+        raise UserError(f"{where}: field {key!r} must be a non-empty string")
+    return value.strip()
+
+
+def _entry_id(obj: dict, *, where: str) -> str:
+    value = _text(obj, "id", where=where)
+    if not ID_PATTERN.match(value):
+        raise UserError(f"{where}: id {value!r} must match {ID_PATTERN.pattern}")
+    return value
+
+
+def _provenance(obj: dict, *, where: str) -> Mapping[str, Any]:
+    prov = obj["provenance"]
+    if isinstance(prov, str):
+        prov = {"source": prov}
+    if not isinstance(prov, dict):
+        raise UserError(f"{where}: provenance must be an object with a 'source' string")
+    if not isinstance(prov.get("source"), str) or not prov["source"].strip():
+        raise UserError(f"{where}: provenance.source must be a non-empty string")
+    return MappingProxyType(dict(prov))
+
+
+def _per_arm(obj: dict, key: str, *, where: str) -> dict:
+    value = obj[key]
+    if not isinstance(value, dict) or not value:
+        raise UserError(f"{where}: {key} must be a non-empty object keyed by arm {ARMS}")
+    bad = sorted(set(value) - set(ARMS))
+    if bad:
+        raise UserError(f"{where}: {key}: unknown arm {bad[0]!r} (arms: {', '.join(ARMS)})")
+    return value
+
+
+def _entries(data: Any, *, path: Path, schema: str) -> list:
+    _check_keys(data, _TOP_KEYS, where=str(path))
+    if data["schema"] != schema:
+        raise UserError(f"{path}: schema must be {schema!r}, got {data['schema']!r}")
+    entries = data["entries"]
+    if not isinstance(entries, list):
+        raise UserError(f"{path}: entries must be a list")
+    if not entries:
+        raise UserError(f"{path}: empty database (no entries)")
+    return entries
+
+
+def _where(path: Path, i: int, obj: Any) -> str:
+    if isinstance(obj, dict) and isinstance(obj.get("id"), str):
+        return f"{path}: entries[{i}] ({obj['id']})"
+    return f"{path}: entries[{i}]"
+
+
+def _no_duplicates(entries: list, *, path: Path) -> None:
+    seen: dict[str, int] = {}
+    for i, e in enumerate(entries):
+        if e.id in seen:
+            raise UserError(f"{path}: entries[{i}]: duplicate id {e.id!r} (first at entries[{seen[e.id]}])")
+        seen[e.id] = i
+
+
+# ---------------------------------------------------------------------------- loaders
+
+
+def parse_impedance(data: Any, *, path: Path, sha256: str = "") -> Database:
+    entries = []
+    for i, obj in enumerate(_entries(data, path=path, schema=IMPEDANCE_SCHEMA)):
+        where = _where(path, i, obj)
+        _check_keys(obj, _IMPEDANCE_KEYS, where=where)
+        arms = {}
+        for arm, gains in _per_arm(obj, "arms", where=where).items():
+            w = f"{where}: arms.{arm}"
+            _check_keys(gains, _GAIN_KEYS, where=w)
+            arms[arm] = ArmGains(
+                K=check_gain_vector(gains["K"], name="K", upper=K_MAX, where=w),
+                D=check_gain_vector(gains["D"], name="D", upper=D_MAX, where=w),
+            )
+        entries.append(ImpedanceEntry(
+            id=_entry_id(obj, where=where),
+            label=_text(obj, "label", where=where),
+            description=_text(obj, "description", where=where),
+            arms=MappingProxyType({a: arms[a] for a in ARMS if a in arms}),
+            provenance=_provenance(obj, where=where),
+        ))
+    _no_duplicates(entries, path=path)
+    return Database(path=Path(path), kind="impedance", entries=tuple(entries), sha256=sha256)
+
+
+def parse_gripper(data: Any, *, path: Path, sha256: str = "") -> Database:
+    entries = []
+    for i, obj in enumerate(_entries(data, path=path, schema=GRIPPER_SCHEMA)):
+        where = _where(path, i, obj)
+        _check_keys(obj, _GRIPPER_KEYS, where=where)
+        angles = {
+            arm: check_gripper_angle(a, where=f"{where}: angle.{arm}")
+            for arm, a in _per_arm(obj, "angle", where=where).items()
+        }
+        materials = _per_arm(obj, "material", where=where)
+        if set(materials) != set(angles):
+            raise UserError(
+                f"{where}: material and angle must name the same arms, got "
+                f"{sorted(materials)} and {sorted(angles)}")
+        for arm, m in materials.items():
+            if m not in MATERIALS:
+                raise UserError(f"{where}: material.{arm} {m!r} not one of {', '.join(MATERIALS)}")
+        entries.append(GripperEntry(
+            id=_entry_id(obj, where=where),
+            label=_text(obj, "label", where=where),
+            description=_text(obj, "description", where=where),
+            material=MappingProxyType({a: materials[a] for a in ARMS if a in materials}),
+            angle=MappingProxyType({a: angles[a] for a in ARMS if a in angles}),
+            provenance=_provenance(obj, where=where),
+        ))
+    _no_duplicates(entries, path=path)
+    return Database(path=Path(path), kind="gripper", entries=tuple(entries), sha256=sha256)
+
+
+def load_impedance(path: Path | str = IMPEDANCE_PATH) -> Database:
+    """Reads and validates an impedance database; raises UserError on any problem."""
+    data, sha = _read_json(Path(path))
+    return parse_impedance(data, path=Path(path), sha256=sha)
+
+
+def load_gripper(path: Path | str = GRIPPER_PATH) -> Database:
+    """Reads and validates a gripper database; raises UserError on any problem."""
+    data, sha = _read_json(Path(path))
+    return parse_gripper(data, path=Path(path), sha256=sha)
+
+
+# ---------------------------------------------------------------------------- fallback
+
+
+@dataclass(frozen=True, kw_only=True)
+class FallbackGains:
+    """The gains used when retrieval abstains and for an arm a task does not use."""
+
+    gains: ArmGains
+    # Which validated entry/arm they come from, for the log and the note.
+    origin: str
+
+
+def most_compliant(impedance: Database) -> FallbackGains:
+    """The most compliant validated gains of the database: the (K, D) pair of the arm entry
+    with the smallest max(K); ties go to the larger min(D) (better damped), then to the
+    first id alphabetically. Always a pair that passed the envelope and was validated as a
+    whole, never a mix of values from different entries."""
+    candidates = [
+        (max(g.K), -min(g.D), e.id, arm, g)
+        for e in impedance.entries for arm, g in e.arms.items()
+    ]
+    if not candidates:  # parse_impedance refuses empty databases; keep the message clear.
+        raise UserError(f"{impedance.path}: empty database (no entries)")
+    _, _, entry_id, arm, gains = min(candidates, key=lambda c: c[:4])
+    return FallbackGains(gains=gains, origin=f"{entry_id}/{arm}")
