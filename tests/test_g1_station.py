@@ -210,4 +210,4 @@ def test_gains_override_retrieved_parameters_but_keep_the_gripper_angle(tmp_path
               "--gains", "right:9,2", "--duration", "0.2", "--record", str(out)])
     cp = json.loads((out / "summary.json").read_text())["control_parameters"]
     assert cp["right"]["K"] == [9.0, 9.0, 9.0] and cp["right"]["D"] == [2.0, 2.0, 2.0]
-    assert cp["gripper_id"] == "wooden_block" and cp["right"]["gripper_angle"] == pytest.approx(0.16)
+    assert cp["gripper_id"] == "wooden_block" and cp["right"]["gripper_angle"] == pytest.approx(0.24)

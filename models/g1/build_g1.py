@@ -6,9 +6,9 @@ What it does (settings in models/g1/g1_station.yaml):
     renderer and Meshcat read OBJ), into models/g1/generated/meshes/;
   * locks the legs (their joints become fixed at 0) and removes collision geometry from
     the pelvis and legs, which stand below and behind the table edge;
-  * replaces each rubber hand by a 1-DoF two-finger gripper (palm box, two hinged finger
-    boxes with rigid-hydroelastic proximity properties and pad friction) and a tool frame
-    `{side}_hand` between the fingers;
+  * replaces each rubber hand by a 1-DoF two-finger gripper (rigid palm box, two hinged
+    finger boxes with compliant rubber-pad hydroelastic contact and pad friction) and a
+    tool frame `{side}_hand` between the fingers;
   * keeps the URDF's kinematics, joint limits, inertias and the `d435_link` camera frame.
 
 Writes models/g1/generated/g1_station.urdf. Run by `make setup`; idempotent.
@@ -73,9 +73,16 @@ def _inertial(link: ET.Element, mass: float, size, xyz) -> None:
     )
 
 
-def _proximity(collision: ET.Element, mu: float) -> None:
+def _proximity(collision: ET.Element, mu: float, pad_modulus: float | None = None,
+               resolution: float = 0.005) -> None:
+    """Rigid hydroelastic, or compliant (a rubber pad) when `pad_modulus` [Pa] is given."""
     props = ET.SubElement(collision, f"{{{DRAKE_NS}}}proximity_properties")
-    ET.SubElement(props, f"{{{DRAKE_NS}}}rigid_hydroelastic")
+    if pad_modulus is None:
+        ET.SubElement(props, f"{{{DRAKE_NS}}}rigid_hydroelastic")
+    else:
+        ET.SubElement(props, f"{{{DRAKE_NS}}}compliant_hydroelastic")
+        ET.SubElement(props, f"{{{DRAKE_NS}}}hydroelastic_modulus", value=str(pad_modulus))
+        ET.SubElement(props, f"{{{DRAKE_NS}}}mesh_resolution_hint", value=str(resolution))
     ET.SubElement(props, f"{{{DRAKE_NS}}}mu_dynamic", value=str(mu))
     ET.SubElement(props, f"{{{DRAKE_NS}}}mu_static", value=str(mu))
     ET.SubElement(props, f"{{{DRAKE_NS}}}hunt_crossley_dissipation", value="3.0")
@@ -103,7 +110,8 @@ def add_gripper(robot: ET.Element, side: str, palm_joint: ET.Element, g: dict) -
         centre = (length / 2, -sign * 0.0, 0)
         _inertial(finger, g["finger_mass"], g["finger_size"], centre)
         _box(finger, "visual", g["finger_size"], centre, material="finger")
-        _proximity(_box(finger, "collision", g["finger_size"], centre), g["finger_friction"])
+        _proximity(_box(finger, "collision", g["finger_size"], centre), g["finger_friction"],
+                   pad_modulus=g["pad_modulus"])
         fj = ET.SubElement(robot, "joint", name=f"{side}_finger_{name}_joint", type="revolute")
         ET.SubElement(fj, "origin", xyz=f"{g['hinge_x']} {sign * g['hinge_y']} 0", rpy="0 0 0")
         ET.SubElement(fj, "parent", link=palm.get("name"))

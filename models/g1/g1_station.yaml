@@ -47,6 +47,9 @@ gripper:
   finger_upper: 0.45                   # rad, past fingertip contact (GRIPPER_CLOSED)
   finger_effort: 2.0                   # N m
   finger_friction: 1.0                 # Coulomb friction of the finger pads
+  pad_modulus: 2.0e6                   # Pa: rubber finger pads (compliant hydroelastic): a
+                                       # contact patch, not a point, so a held object does
+                                       # not pivot between the fingers
   tcp_x: 0.095                         # hand (tool) point H: between the fingers [m]
 
 # The simulated plant: discrete SAP-family solver (the PD actuators need it) with
