@@ -8,7 +8,6 @@ STAMP := $(VENV)/.installed
 MESH_STAMP := models/g1/generated/.built
 DEMO ?= g1/apply_pressure
 DEMO_DIR ?= out/demo
-DEMO_LABEL ?= apply pressure with the massage ball
 
 .PHONY: setup demo test test-slow benchmarks clean
 
@@ -25,7 +24,7 @@ $(MESH_STAMP): $(STAMP) models/g1/build_g1.py models/g1/g1_station.yaml
 setup: $(STAMP) $(MESH_STAMP)
 
 demo: setup
-	$(PY) app.py run $(DEMO) --label "$(DEMO_LABEL)" --record $(DEMO_DIR)
+	$(PY) app.py run $(DEMO) --record $(DEMO_DIR)
 	@echo "open $(DEMO_DIR)/recording.html in a browser"
 
 test: setup

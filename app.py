@@ -19,6 +19,7 @@ from common.errors import UserError
 COMMAND_MODULES = [
     "diagrams.g1_cli",
     "rag.cli",
+    "vlm.cli",
 ]
 
 

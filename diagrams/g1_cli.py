@@ -93,17 +93,16 @@ def cmd_run(args) -> int:
     from diagrams.g1_tabletop import ParameterSource, default_control_parameters, load_station_config
     record = Path(args.record) if args.record else None
     base = default_control_parameters(load_station_config())
-    if args.label is not None or args.vlm is not None:
-        if args.label is not None and not args.label.strip():
-            raise UserError("--label must not be empty")
-        pins = None
-        if args.gains or args.gripper_angle:
-            pins = lambda p: parse_pins(args.gains, args.gripper_angle, p)  # noqa: E731
-            pins(base)  # validate before the run
-        source = ParameterSource(label=args.label, vlm=None if args.label is not None else args.vlm, pins=pins,
-                                 trust_remote_code=args.trust_remote_code)
-    else:
-        source = ParameterSource(pinned=parse_pins(args.gains, args.gripper_angle, base))
+    if args.label is not None and not args.label.strip():
+        raise UserError("--label must not be empty")
+    if args.label is not None and args.vlm is not None:
+        raise UserError("--label and --vlm exclude each other (a pinned label skips perception)")
+    pins = None
+    if args.gains or args.gripper_angle:
+        pins = lambda p: parse_pins(args.gains, args.gripper_angle, p)  # noqa: E731
+        pins(base)  # validate before the run
+    source = ParameterSource(label=args.label, vlm=None if args.label is not None else (args.vlm or "embedded"),
+                             pins=pins, trust_remote_code=args.trust_remote_code)
     result = run_scenario(args.name, seed=args.seed, duration=args.duration, record_dir=record, source=source)
     s = result.summary
     rtf = s["real_time_factor"]
@@ -204,10 +203,10 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, metavar="N", help="randomization seed (default: the scenario's)")
     p.add_argument("--label", metavar="TEXT", help="pin the task label (skips perception; retrieval still runs)")
     p.add_argument("--vlm", metavar="embedded|hf:DIR", default=None,
-                   help="perception backend reading the head camera (default: embedded, once trained)")
+                   help="perception backend reading the head camera (default: embedded)")
     p.add_argument("--trust-remote-code", action="store_true", help="allow a local model's own code (Molmo)")
     p.add_argument("--gains", action="append", metavar="[ARM:]K,D",
-                   help="pin impedance gains, paper scale (e.g. right:2,1 or 4,1.5 for both arms); repeatable")
+                   help="override the retrieved impedance gains, paper scale (e.g. right:2,1 or 4,1.5 for both arms); repeatable")
     p.add_argument("--gripper-angle", action="append", metavar="[ARM:]RAD",
                    help="pin the gripper closing angle in radians (e.g. right:0.22); repeatable")
     p.set_defaults(func=cmd_run)

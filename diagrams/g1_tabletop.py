@@ -317,14 +317,16 @@ def add_parameter_source(builder, source: ParameterSource, cfg: dict, sensor):
         if sensor is None:
             raise UserError("--vlm needs the head camera")
         vlm = builder.AddSystem(make_vlm_classifier(source.vlm, trust_remote_code=source.trust_remote_code))
-        builder.Connect(sensor.color_image_output_port(), vlm.GetInputPort("color_image"))
-        task_port = vlm.GetOutputPort("task_inference")
+        builder.Connect(sensor.color_image_output_port(), vlm.get_color_image_input_port())
+        task_port = vlm.get_task_inference_output_port()
         systems["vlm"] = vlm
     else:
         pinned = builder.AddNamedSystem("pinned_label", ConstantValueSource(Value(TaskInference(
             label=source.label, confidence=1.0, source="pinned"))))
         task_port = pinned.get_output_port()
-    selector = builder.AddSystem(RagSelector(retriever=default_retriever()))
+    # Labels the perception model is not confident about give retrieval's safe fallback.
+    selector = builder.AddSystem(RagSelector(retriever=default_retriever(),
+                                             min_label_confidence=cfg["perception"]["min_label_confidence"]))
     builder.Connect(task_port, selector.get_task_inference_input_port())
     systems["rag_selector"] = selector
     out = selector.get_control_parameters_output_port()
@@ -401,8 +403,12 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
     hand_motion = builder.AddNamedSystem("hand_motion", HandMotionSource(
         plans=plans, gripper_ramp=cfg["control"]["gripper_ramp"]))
 
-    sensor = add_head_camera(builder, plant, scene_graph, g1, cfg, instance) if camera or source.vlm else None
-    params_port, perception = add_parameter_source(builder, source, cfg, sensor)
+    sensor, perception_sensor = None, None
+    if camera or source.vlm:
+        sensor, make_sensor = add_head_camera(builder, plant, scene_graph, g1, cfg, instance)
+        if source.vlm:
+            perception_sensor = add_perception_camera(builder, scene_graph, make_sensor)
+    params_port, perception = add_parameter_source(builder, source, cfg, perception_sensor)
 
     # Compliance: per arm, an external-force estimate from the joint controllers' torques
     # drives the virtual mass-spring-damper between desired and compliant hand pose.
@@ -516,14 +522,25 @@ def add_head_camera(builder, plant, scene_graph, g1, cfg: dict, instance: Instan
                       center_x=c["width"] / 2 - 0.5, center_y=c["height"] / 2 - 0.5)
     core = RenderCameraCore(renderer, info, ClippingRange(c["near"], c["far"]), RigidTransform())
     body = plant.GetBodyByName("d435_link", g1)
-    sensor = RgbdSensor(parent_id=plant.GetBodyFrameIdOrThrow(body.index()),
-                        X_PB=camera_pose_in_body(instance),
-                        color_camera=ColorRenderCamera(core, False),
-                        depth_camera=DepthRenderCamera(core, DepthRange(c["depth_min"], c["depth_max"])))
+    def make_sensor():
+        return RgbdSensor(parent_id=plant.GetBodyFrameIdOrThrow(body.index()),
+                          X_PB=camera_pose_in_body(instance),
+                          color_camera=ColorRenderCamera(core, False),
+                          depth_camera=DepthRenderCamera(core, DepthRange(c["depth_min"], c["depth_max"])))
+
     discrete = builder.AddNamedSystem("head_camera", RgbdSensorDiscrete(
-        sensor=sensor, period=1.0 / c["rate_hz"], render_label_image=False))
+        sensor=make_sensor(), period=1.0 / c["rate_hz"], render_label_image=False))
     builder.Connect(scene_graph.get_query_output_port(), discrete.query_object_input_port())
-    return discrete
+    return discrete, make_sensor
+
+
+def add_perception_camera(builder, scene_graph, make_sensor):
+    """The same head camera, rendering only when evaluated: perception classifies in its
+    initialization event, before the streaming camera's first sample exists (the discrete
+    sensor's output is a blank image until then)."""
+    sensor = builder.AddNamedSystem("head_camera_on_demand", make_sensor())
+    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    return sensor
 
 
 def check_same_ordering(plant, g1, control: ControlPlant) -> None:

@@ -128,6 +128,11 @@ class RagSelector(LeafSystem):
         if task is None:
             log.warning("%s: %s; using the safe fallback", self.get_name(), problem)
             return r.fallback_parameters(note=problem)
+        if not task.label and not task.source:
+            # The input's model value: perception has not produced a label yet (its first
+            # classification lands after the initialization events). Not a failure.
+            log.debug("%s: no label yet; safe fallback until perception answers", self.get_name())
+            return r.fallback_parameters(note="no label yet")
         if task.confidence < self._min_confidence:
             log.warning("%s: label %r has confidence %.2f < %.2f; using the safe fallback",
                         self.get_name(), task.label, task.confidence, self._min_confidence)

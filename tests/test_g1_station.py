@@ -211,3 +211,13 @@ def test_gains_override_retrieved_parameters_but_keep_the_gripper_angle(tmp_path
     cp = json.loads((out / "summary.json").read_text())["control_parameters"]
     assert cp["right"]["K"] == [9.0, 9.0, 9.0] and cp["right"]["D"] == [2.0, 2.0, 2.0]
     assert cp["gripper_id"] == "wooden_block" and cp["right"]["gripper_angle"] == pytest.approx(0.24)
+
+
+def test_run_reads_the_task_from_the_head_camera_by_default(tmp_path):
+    out = tmp_path / "rec"
+    app.main(["run", "g1/pick_tomato", "--seed", "3000123", "--duration", "0.3", "--record", str(out)])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["task_inference"]["source"] == "embedded"
+    assert summary["task_inference"]["trace"], "the question trace is kept"
+    assert summary["control_parameters"]["impedance_id"] == "pick_tomato"
+    assert summary["control_parameters"]["gripper_id"] == "tomato"

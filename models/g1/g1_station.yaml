@@ -81,6 +81,11 @@ impedance:
   d_si_per_unit: 20.0           # N s/m per paper unit
   observer_gain: 50.0           # 1/s: the estimate lags with time constant 20 ms
 
+# Perception -> retrieval: a label whose confidence (product of the yes/no answer
+# probabilities along the question path) is below this gives retrieval's safe fallback.
+perception:
+  min_label_confidence: 0.5
+
 # Head RGB-D camera on the URDF's d435_link (x forward, z up; the optical frame is
 # rotated to Drake's camera convention, z forward, y down). RealSense D435 colour
 # stream at 640 x 480: fx = fy = 615 px (55 x 42 deg field of view).

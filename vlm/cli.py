@@ -1,0 +1,149 @@
+"""`app.py dataset | train | perceive`: the G1 perception front end's commands.
+
+    dataset --n N --seed S --out DIR      rendered images + ground-truth answers (vlm/dataset.py)
+    train --data DIR [DIR ...] --val DIR  trains the embedded model (vlm/train.py)
+    perceive IMAGE [IMAGE ...] [--vlm embedded|hf:DIR] [--trust-remote-code]
+        one JSON line per image, in order:
+        {"image", "label", "trace", "confidence", "impedance": {"id", ...},
+         "gripper": {"id", ...}, "latency_ms", "abstained"}
+
+`perceive` runs the question tree on each image, then two-stage retrieval
+(rag.retrieval) on the label. An `unknown` leaf (label "", confidence 0) or a label whose
+confidence is below --min-confidence is not retrieved: impedance and gripper carry the
+safe fallback (ids null, "abstained": true), exactly what RagSelector gives the
+controller. `latency_ms` is perception + retrieval for that image (model loading
+excluded). A corrupt or unreadable image ends the command with one line naming it.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+from common.errors import UserError
+
+log = logging.getLogger(__name__)
+
+# Labels below this confidence go to the safe fallback in `perceive` (and should be the
+# RagSelector's min_label_confidence in the G1 diagram).
+MIN_CONFIDENCE = 0.5
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("dataset", help="render randomized G1 head-camera images with ground-truth answers")
+    p.add_argument("--n", type=int, required=True, help="number of images (one per seed)")
+    p.add_argument("--seed", type=int, required=True, help="first seed (see vlm/seeds.py for the split ranges)")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--spread", type=float, default=1.5,
+                   help="scale of the scenarios' randomization ranges (default 1.5; the station's is 1)")
+    p.add_argument("--occlusion", type=float, default=0.3, help="fraction of task images with an occluder")
+    p.add_argument("--full", action="store_true", help="also keep the 640 x 480 renders in DIR/full/")
+    p.set_defaults(func=cmd_dataset)
+
+    p = subparsers.add_parser("train", help="train the embedded yes/no VLM (writes models/vlm/)")
+    p.add_argument("--data", nargs="+", required=True, metavar="DIR", help="training dataset directories")
+    p.add_argument("--val", nargs="+", required=True, metavar="DIR", help="held-out dataset directories")
+    p.add_argument("--epochs", type=int, default=14)
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2, help="torch threads (at most 2 on this machine)")
+    p.add_argument("--out", metavar="FILE", help="weights file (default models/vlm/g1_embedded.safetensors)")
+    p.add_argument("--card", metavar="FILE", help="model card (default models/vlm/MODEL_CARD.md)")
+    p.set_defaults(func=cmd_train)
+
+    p = subparsers.add_parser("perceive", help="classify head-camera images and retrieve their parameters")
+    p.add_argument("images", nargs="+", metavar="IMAGE", help="PNG or JPEG files, any size")
+    p.add_argument("--vlm", default="embedded", metavar="SPEC", help="embedded (default) or hf:DIR")
+    p.add_argument("--trust-remote-code", action="store_true",
+                   help="allow the model directory's own code (needed for Molmo); off by default")
+    p.add_argument("--weights", metavar="FILE", help="embedded weights (default models/vlm/g1_embedded.safetensors)")
+    p.add_argument("--min-confidence", type=float, default=MIN_CONFIDENCE,
+                   help=f"labels below this confidence are not retrieved (default {MIN_CONFIDENCE})")
+    p.set_defaults(func=cmd_perceive)
+
+
+def cmd_dataset(args) -> int:
+    from vlm.dataset import generate
+
+    if args.n <= 0:
+        raise UserError(f"--n must be > 0, got {args.n}")
+    if not 0.0 <= args.occlusion <= 1.0:
+        raise UserError(f"--occlusion must be in [0, 1], got {args.occlusion}")
+    if not args.spread >= 0.0:
+        raise UserError(f"--spread must be >= 0, got {args.spread}")
+    m = generate(n=args.n, seed=args.seed, out=Path(args.out), spread=args.spread, occlusion=args.occlusion,
+                 full=args.full, progress=sys.stderr.isatty())
+    print(f"wrote {args.n} images ({m['split']} seeds {m['first_seed']}..{m['last_seed']}) to {args.out}: "
+          f"{1e3 * m['render_s_per_image']:.0f} ms per image")
+    return 0
+
+
+def cmd_train(args) -> int:
+    from vlm.embedded import WEIGHTS
+    from vlm.train import CARD, train
+
+    if args.epochs <= 0 or args.batch <= 0:
+        raise UserError("--epochs and --batch must be > 0")
+    meta = train(data=[Path(d) for d in args.data], val=[Path(d) for d in args.val], epochs=args.epochs,
+                 batch=args.batch, lr=args.lr, seed=args.seed, threads=min(2, args.threads),
+                 out=Path(args.out) if args.out else WEIGHTS, card=Path(args.card) if args.card else CARD)
+    v = meta["val"]
+
+    def pct(m):
+        return "n/a" if m["accuracy"] is None else f"{100 * m['accuracy']:.2f} %"
+
+    print(f"trained in {meta['train_seconds'] / 60:.1f} min; held-out tree accuracy {pct(v['all'])} "
+          f"(clean {pct(v['clean'])}, occluded {pct(v['occluded'])}, none {pct(v['none'])}); "
+          f"wrote {args.out or WEIGHTS}")
+    return 0
+
+
+def perception_json(image_name: str, outcome, retriever, *, min_confidence: float, perceive_ms: float) -> dict:
+    """The one-line record of `perceive` for one classified image."""
+    from rag.cli import result_json
+
+    t0 = time.perf_counter()
+    if outcome.label and outcome.confidence >= min_confidence:
+        result = retriever.retrieve(outcome.label)
+        r = result_json(retriever, result)
+        abstained = r["abstained"]
+    else:
+        why = "no known task" if not outcome.label else \
+            f"label confidence {outcome.confidence:.2f} < {min_confidence:.2f}"
+        params = retriever.fallback_parameters(note=why)
+        arms = {"left": params.left, "right": params.right}
+        r = {"impedance": {"id": None, "label": None, "K": {a: list(p.K) for a, p in arms.items()},
+                           "D": {a: list(p.D) for a, p in arms.items()}},
+             "gripper": {"id": None, "label": None, "angle": {a: p.gripper_angle for a, p in arms.items()}}}
+        abstained = True
+    retrieve_ms = 1e3 * (time.perf_counter() - t0)
+    return {"image": image_name, "label": outcome.label,
+            "trace": [list(t) for t in outcome.trace], "confidence": round(outcome.confidence, 6),
+            "impedance": r["impedance"], "gripper": r["gripper"],
+            "latency_ms": round(perceive_ms + retrieve_ms, 3), "abstained": abstained}
+
+
+def cmd_perceive(args) -> int:
+    from vlm.image import load_image
+
+    if not 0.0 <= args.min_confidence <= 1.0:
+        raise UserError(f"--min-confidence must be in [0, 1], got {args.min_confidence}")
+    # Read every image first: a bad file fails before any model is loaded.
+    images = [(name, load_image(name)) for name in args.images]
+    from rag.retrieval import default_retriever
+    from vlm.classify import make_classifier
+
+    classifier = make_classifier(args.vlm, trust_remote_code=args.trust_remote_code, weights=args.weights)
+    retriever = default_retriever()
+    for name, rgb in images:
+        t0 = time.perf_counter()
+        outcome = classifier.classify(rgb)
+        ms = 1e3 * (time.perf_counter() - t0)
+        json.dump(perception_json(name, outcome, retriever, min_confidence=args.min_confidence, perceive_ms=ms),
+                  sys.stdout)
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+    return 0

@@ -1,0 +1,198 @@
+"""The embedded yes/no model: a small CNN reads the image, the question is embedded with
+all-MiniLM-L6-v2, the two are fused (FiLM), and a head gives the logit of "yes".
+
+    image 160 x 120 RGB ─► CNN (4x4 patch stem, 2 stride-2 stages, 32-48-64 ch) ─► F (64 x 8 x 10)
+    F ‖ (x, y) coordinates ─► 1x1 conv ─► keys (32 per cell)
+    question ─► MiniLM (384, unit length) ─► 4 attention queries + a channel gate
+    4-head attention over the 80 cells pools F; ‖ mean of F; x gate(question)
+          ‖ question ─► MLP ─► logit(yes)
+
+The question embeddings of the tree are fixed strings: they are computed once, at training
+time, and stored in the weights file (tensor `question_embeddings`, texts in the metadata),
+so inference never runs MiniLM for the tree's own questions; any other question is
+embedded on first use (MiniLM from the installed package, offline) and cached.
+
+Weights: models/vlm/g1_embedded.safetensors (safetensors only; nothing is unpickled).
+`ask_many` encodes the image once and answers every question in one batch: the tree walk
+costs one forward pass (`batched = True`).
+"""
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from common.errors import UserError
+from vlm.backend import BackendBase, as_rgb
+from vlm.image import MODEL_SIZE, to_model_input
+
+log = logging.getLogger(__name__)
+
+REPO = Path(__file__).resolve().parent.parent
+WEIGHTS = REPO / "models" / "vlm" / "g1_embedded.safetensors"
+TRAIN_HINT = ("train it with `python app.py dataset --n 6000 --seed 1000000 --out data/vlm/train && "
+              "python app.py dataset --n 1000 --seed 2000000 --out data/vlm/val && "
+              "python app.py train --data data/vlm/train --val data/vlm/val`, "
+              "or put the released file at models/vlm/g1_embedded.safetensors")
+# Intra-op threads for one classification: a 160 x 120 image gains nothing from more
+# (1.1 ms for the network on 1 thread here), the cores are shared with the simulation, and
+# changing torch's (process-wide) thread count costs ~25 ms each time, so the backend sets
+# it once, at construction, and never toggles it per call.
+INFER_THREADS = 1
+
+ARCH = {"widths": [32, 48, 64], "q_dim": 384, "heads": 4, "key_dim": 32, "head_hidden": 96,
+        "image_size": list(MODEL_SIZE)}
+
+
+def build_net(arch: dict = ARCH):
+    import torch
+    from torch import nn
+
+    class Net(nn.Module):
+        def __init__(self, widths, q_dim, heads, key_dim, head_hidden, image_size):
+            super().__init__()
+            w1, w2, w4 = widths
+
+            def block(cin, cout, stride, k=3):
+                return [nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)]
+
+            self.encoder = nn.Sequential(
+                # Patchify stem: 4 x 4 pixels -> one cell (160 x 120 -> 40 x 30).
+                nn.Conv2d(3, w1, 4, 4, 0, bias=False), nn.BatchNorm2d(w1), nn.ReLU(inplace=True),
+                *block(w1, w2, 2), *block(w2, w2, 1),
+                *block(w2, w4, 2), *block(w4, w4, 1),
+            )
+            # Keys from the features and their (x, y) position: the question's attention
+            # can ask "where" (left / right side, in the hand) as well as "what".
+            self.keys = nn.Conv2d(w4 + 2, key_dim, 1)
+            self.queries = nn.Linear(q_dim, heads * key_dim)
+            self.gate = nn.Linear(q_dim, heads * w4 + w4)
+            self.head = nn.Sequential(nn.Linear(heads * w4 + w4 + q_dim, head_hidden), nn.ReLU(inplace=True),
+                                      nn.Linear(head_hidden, 1))
+            self.heads, self.key_dim, self.channels = heads, key_dim, w4
+
+        def encode(self, x):
+            """x: (B, 3, H, W) float in [-0.5, 0.5] -> (values (B, C, N), keys (B, d, N), mean (B, C))."""
+            f = self.encoder(x)
+            B, C, h, w = f.shape
+            ys = torch.linspace(-1, 1, h, dtype=f.dtype).view(1, 1, h, 1).expand(B, 1, h, w)
+            xs = torch.linspace(-1, 1, w, dtype=f.dtype).view(1, 1, 1, w).expand(B, 1, h, w)
+            k = self.keys(torch.cat([f, xs, ys], dim=1)).flatten(2)
+            return f.flatten(2), k, f.mean(dim=(2, 3))
+
+        def answer(self, enc, q):
+            """enc from `encode`, q (Q, q_dim) -> yes-logits (B, Q)."""
+            v, k, mean = enc
+            B, C, N = v.shape
+            Q = q.shape[0]
+            qh = self.queries(q).view(Q, self.heads, self.key_dim)
+            att = torch.einsum("qhd,bdn->bqhn", qh, k) / self.key_dim ** 0.5
+            att = att.softmax(dim=-1)
+            pooled = torch.einsum("bqhn,bcn->bqhc", att, v).reshape(B, Q, self.heads * C)
+            feats = torch.cat([pooled, mean[:, None].expand(B, Q, C)], dim=2)
+            feats = feats * torch.sigmoid(self.gate(q))[None]
+            x = torch.cat([feats, q[None].expand(B, Q, q.shape[1])], dim=2)
+            return self.head(x).squeeze(-1)
+
+        def forward(self, x, q):
+            return self.answer(self.encode(x), q)
+
+    return Net(**arch)
+
+
+def to_tensor(batch_hwc_uint8: np.ndarray):
+    """(B, H, W, 3) uint8 -> (B, 3, H, W) float32 in [-0.5, 0.5]."""
+    import torch
+
+    a = np.ascontiguousarray(batch_hwc_uint8)
+    if not a.flags.writeable:
+        a = a.copy()
+    x = torch.from_numpy(a).permute(0, 3, 1, 2).float()
+    return x / 255.0 - 0.5
+
+
+def embed_questions(questions: Sequence[str]) -> np.ndarray:
+    from rag.embedder import Embedder
+
+    return Embedder().encode(list(questions))
+
+
+def save_weights(path: Path, net, questions: Sequence[str], q_emb: np.ndarray, meta: dict) -> None:
+    from safetensors.torch import save_file
+    import torch
+
+    tensors = {f"net.{k}": v.detach().contiguous().clone() for k, v in net.state_dict().items()}
+    tensors["question_embeddings"] = torch.from_numpy(np.ascontiguousarray(q_emb, dtype=np.float32))
+    metadata = {"arch": json.dumps(ARCH), "questions": json.dumps(list(questions)),
+                "meta": json.dumps(meta)}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_file(tensors, str(path), metadata=metadata)
+
+
+class EmbeddedBackend(BackendBase):
+    """The trained model as a backend (see the module docstring)."""
+
+    name = "embedded"
+    batched = True
+
+    def __init__(self, *, weights: Path | str | None = None):
+        import torch
+        from safetensors import SafetensorError
+        from safetensors.torch import safe_open
+
+        path = Path(weights) if weights is not None else WEIGHTS
+        if not path.is_file():
+            raise UserError(f"{path}: embedded VLM weights missing; {TRAIN_HINT}")
+        try:
+            with safe_open(str(path), framework="pt") as f:
+                metadata = f.metadata() or {}
+                tensors = {k: f.get_tensor(k) for k in f.keys()}
+            arch = json.loads(metadata["arch"])
+            self.questions = json.loads(metadata["questions"])
+            self.meta = json.loads(metadata.get("meta", "{}"))
+        except (SafetensorError, OSError, KeyError, ValueError) as e:
+            raise UserError(f"{path}: not a valid embedded VLM weights file ({' '.join(str(e).split())}); "
+                            f"{TRAIN_HINT}") from None
+        self.path = path
+        self.image_size = tuple(arch["image_size"])
+        self.net = build_net(arch)
+        state = {k[4:]: v for k, v in tensors.items() if k.startswith("net.")}
+        try:
+            self.net.load_state_dict(state)
+        except RuntimeError as e:
+            raise UserError(f"{path}: weights do not fit the model ({str(e).splitlines()[0]}); {TRAIN_HINT}") from None
+        self.net.eval()
+        q = tensors["question_embeddings"].float()
+        self._q_cache = {text: q[i] for i, text in enumerate(self.questions)}
+        self._lock = threading.Lock()
+        self._torch = torch
+        if torch.get_num_threads() != INFER_THREADS:
+            torch.set_num_threads(INFER_THREADS)
+        # First call pays lazy kernel set-up; pay it here so measured latency is steady.
+        self.ask_many(np.zeros((self.image_size[1], self.image_size[0], 3), np.uint8), self.questions[:1])
+
+    def _question_tensor(self, questions: Sequence[str]):
+        missing = [q for q in questions if q not in self._q_cache]
+        if missing:
+            emb = embed_questions(missing)
+            for text, e in zip(missing, emb):
+                self._q_cache[text] = self._torch.from_numpy(e.copy())
+        return self._torch.stack([self._q_cache[q] for q in questions])
+
+    def p_yes(self, image: np.ndarray, questions: Sequence[str]) -> np.ndarray:
+        torch = self._torch
+        x = to_tensor(to_model_input(as_rgb(image), self.image_size)[None])
+        q = self._question_tensor(questions)
+        with self._lock, torch.inference_mode():
+            logits = self.net(x, q)[0]
+        return torch.sigmoid(logits).numpy().astype(float)
+
+    def ask(self, image: np.ndarray, question: str) -> tuple[bool, float]:
+        return self.ask_many(image, [question])[0]
+
+    def ask_many(self, image: np.ndarray, questions: Sequence[str]) -> list[tuple[bool, float]]:
+        return [(bool(p >= 0.5), float(p)) for p in self.p_yes(image, list(questions))]
