@@ -74,7 +74,7 @@ def _inertial(link: ET.Element, mass: float, size, xyz) -> None:
 
 
 def _proximity(collision: ET.Element, mu: float, pad_modulus: float | None = None,
-               resolution: float = 0.005) -> None:
+               resolution: float = 0.01) -> None:
     """Rigid hydroelastic, or compliant (a rubber pad) when `pad_modulus` [Pa] is given."""
     props = ET.SubElement(collision, f"{{{DRAKE_NS}}}proximity_properties")
     if pad_modulus is None:

@@ -55,7 +55,7 @@ gripper:
 # The simulated plant: discrete SAP-family solver (the PD actuators need it) with
 # hydroelastic contact where both geometries have hydroelastic properties.
 plant:
-  time_step: 0.004
+  time_step: 0.005
   contact_model: hydroelastic_with_fallback
   discrete_contact_approximation: lagged
 
@@ -98,7 +98,7 @@ camera:
   far: 4.0                      # m, clipping
   depth_min: 0.1                # m, D435 minimum range
   depth_max: 3.0                # m
-  rate_hz: 2.0                  # renders at its own rate, not every physics step
+  rate_hz: 1.0                  # renders at its own rate, not every physics step
 
 # The table's top-centre in world (table.sdf has its origin at the top surface).
 table_xyz: [0.55, 0.0, 0.78]
