@@ -20,6 +20,7 @@ COMMAND_MODULES = [
     "diagrams.g1_cli",
     "rag.cli",
     "vlm.cli",
+    "diagrams.fetch_cli",
 ]
 
 

@@ -205,6 +205,8 @@ def register(subparsers) -> None:
     p.add_argument("--vlm", metavar="embedded|hf:DIR", default=None,
                    help="perception backend reading the head camera (default: embedded)")
     p.add_argument("--trust-remote-code", action="store_true", help="allow a local model's own code (Molmo)")
+    p.add_argument("--agent", default="expert", help="fetch/...: the deciding agent (default %(default)s)")
+    p.add_argument("--max-steps", type=int, default=None, help="fetch/...: decision limit per episode")
     p.add_argument("--gains", action="append", metavar="[ARM:]K,D",
                    help="override the retrieved impedance gains, paper scale (e.g. right:2,1 or 4,1.5 for both arms); repeatable")
     p.add_argument("--gripper-angle", action="append", metavar="[ARM:]RAD",

@@ -1,0 +1,11 @@
+# A short, cheap smoke run: the one-room skill-test scene (a table and a shelf, one mug),
+# a small camera. The expert moves the mug from the table to the shelf.
+description: "One room, mug from the table to the shelf, small camera (fast smoke test)"
+layout: single_table
+agent: expert
+max_steps: 12
+max_sim_time: 150.0
+camera:
+  width: 320
+  height: 240
+  fov_y_deg: 50.0

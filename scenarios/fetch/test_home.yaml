@@ -1,0 +1,11 @@
+# A generated home from the test split with a smaller camera; pass --seed 900000..999999 to
+# choose the home (homes and tasks are generated from the seed).
+description: "Generated test-split home, 320x240 camera (choose the home with --seed)"
+seed: 900003
+agent: expert
+max_steps: 20
+max_sim_time: 400.0
+camera:
+  width: 320
+  height: 240
+  fov_y_deg: 50.0

@@ -1,0 +1,280 @@
+"""Base navigation for the Fetch: nearest free goal, networkx A* on the occupancy grid graph,
+shortcut smoothing, and a time-parameterised (x, y, yaw) trajectory for the base's PD
+actuators.
+
+The planner is plain Python (`GridPlanner`); `FetchNavigation` is the LeafSystem that runs
+it in an event when a new `NavCommand` arrives and outputs the desired base state.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import networkx as nx
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from systems.fetch_geometry import head_look_at
+from systems.fetch_homes import OccupancyGrid
+from systems.fetch_types import BaseSegment, NavCommand, NavState
+
+
+@dataclass(frozen=True, kw_only=True)
+class NavParams:
+    # Cruise speed [m/s] and yaw rate [rad/s] of the base trajectory.
+    speed: float = 0.6
+    yaw_rate: float = 1.2
+    # Planning graph cell size [m] (a multiple of the occupancy grid's 0.05 m; coarser grids
+    # lose the narrow free bands in front of furniture that stands near a wall).
+    plan_res: float = 0.05
+    # Goal search: only free cells within this distance of the target point are goals [m].
+    max_goal_distance: float = 2.5
+    # Success tolerance on the final base position [m] and yaw [rad].
+    tol_position: float = 0.08
+    tol_yaw: float = 0.1
+    # ... and on the head's pan / tilt [rad] (the view must be settled when the agent looks).
+    tol_head: float = 0.03
+    # Extra time after the plan before giving up on the tolerance [s].
+    settle_timeout: float = 3.0
+    # Head tilt while driving [rad] (positive looks down).
+    driving_tilt: float = 0.45
+    # Event period [s].
+    period: float = 0.02
+
+
+class GridPlanner:
+    """8-connected networkx graph over the free cells of an occupancy grid (coarsened to
+    `res`), A* with the Euclidean heuristic."""
+
+    def __init__(self, *, grid: OccupancyGrid, res: float = 0.05):
+        self.grid = grid
+        k = max(1, int(round(res / grid.res)))
+        self.k, self.res = k, grid.res * k
+        nx_c, ny_c = grid.nx // k, grid.ny // k
+        free = grid.free[: nx_c * k, : ny_c * k].reshape(nx_c, k, ny_c, k).all(axis=(1, 3))
+        self.free = free
+        self.x0, self.y0 = grid.x0, grid.y0
+        g = nx.Graph()
+        I, J = (a.astype(int) for a in np.nonzero(free))
+        g.add_nodes_from(zip(I.tolist(), J.tolist()))
+        for di, dj, w in ((1, 0, 1.0), (0, 1, 1.0), (1, 1, math.sqrt(2)), (1, -1, math.sqrt(2))):
+            I2, J2 = I + di, J + dj
+            ok = (I2 >= 0) & (I2 < nx_c) & (J2 >= 0) & (J2 < ny_c)
+            ok[ok] = free[I2[ok], J2[ok]]
+            g.add_weighted_edges_from(
+                (a, b, w * self.res) for a, b in zip(zip(I[ok].tolist(), J[ok].tolist()),
+                                                      zip(I2[ok].tolist(), J2[ok].tolist())))
+        self.graph = g
+        # The home's navigable area: the largest connected component (a start outside the
+        # graph snaps to it, never to an isolated pocket).
+        self.main = max(nx.connected_components(g), key=len) if g.number_of_nodes() else set()
+
+    def point(self, ij) -> np.ndarray:
+        return np.array([self.x0 + (ij[0] + 0.5) * self.res, self.y0 + (ij[1] + 0.5) * self.res])
+
+    def cell(self, p) -> tuple[int, int]:
+        i = int(math.floor((p[0] - self.x0) / self.res)); j = int(math.floor((p[1] - self.y0) / self.res))
+        return (min(max(i, 0), self.free.shape[0] - 1), min(max(j, 0), self.free.shape[1] - 1))
+
+    def nearest_node(self, p, *, within: set | None = None) -> tuple[int, int] | None:
+        """The graph node nearest to p (optionally restricted to a node set)."""
+        nodes = np.array(list(within if within is not None else self.graph.nodes))
+        if len(nodes) == 0:
+            return None
+        centres = np.stack([self.x0 + (nodes[:, 0] + 0.5) * self.res, self.y0 + (nodes[:, 1] + 0.5) * self.res], 1)
+        return tuple(int(v) for v in nodes[int(np.argmin(np.linalg.norm(centres - np.asarray(p[:2]), axis=1)))])
+
+    def goal_for(self, start: tuple[int, int], p_target, max_distance: float) -> tuple[int, int] | None:
+        """The reachable free node nearest to the target, seen from the target without
+        crossing a wall (so not the other side of a wall)."""
+        reachable = nx.node_connected_component(self.graph, start)
+        nodes = np.array(list(reachable))
+        centres = np.stack([self.x0 + (nodes[:, 0] + 0.5) * self.res, self.y0 + (nodes[:, 1] + 0.5) * self.res], 1)
+        d = np.linalg.norm(centres - np.asarray(p_target[:2]), axis=1)
+        for k in np.argsort(d):
+            if d[k] > max_distance:
+                break
+            if self.grid.segment_clear(centres[k], p_target[:2], grid=self.grid.walls):
+                return tuple(int(v) for v in nodes[k])
+        return None
+
+    def plan(self, p_start, p_target, *, max_goal_distance: float = 2.5) -> list[np.ndarray] | None:
+        """Waypoints from p_start to the free point nearest p_target (first = p_start)."""
+        start = self.cell(p_start)
+        if start not in self.graph:
+            start = self.nearest_node(p_start, within=self.main)
+            if start is None or np.linalg.norm(self.point(start) - np.asarray(p_start[:2])) > 0.5:
+                return None
+        goal = self.goal_for(start, p_target, max_goal_distance)
+        if goal is None:
+            return None
+        heuristic = lambda a, b: self.res * math.hypot(a[0] - b[0], a[1] - b[1])
+        cells = nx.astar_path(self.graph, start, goal, heuristic=heuristic, weight="weight")
+        pts = [np.asarray(p_start[:2], dtype=float)] + [self.point(c) for c in cells[1:]]
+        if len(pts) == 1:
+            pts.append(self.point(goal))
+        return self.shortcut(pts)
+
+    def shortcut(self, pts: list[np.ndarray]) -> list[np.ndarray]:
+        out = [pts[0]]
+        i = 0
+        while i < len(pts) - 1:
+            j = len(pts) - 1
+            while j > i + 1 and not self.grid.segment_clear(pts[i], pts[j], grid=self._blocked()):
+                j -= 1
+            out.append(pts[j])
+            i = j
+        return out
+
+    def _blocked(self) -> np.ndarray:
+        return ~self.grid.free
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def make_segments(t0: float, start_pose, waypoints, final_yaw: float, p: NavParams) -> tuple[BaseSegment, ...]:
+    """Turn-then-drive segments through the waypoints, then a final turn."""
+    segs = []
+    x, y, yaw = start_pose
+    t = t0
+    for w in waypoints[1:]:
+        dx, dy = w[0] - x, w[1] - y
+        dist = math.hypot(dx, dy)
+        if dist < 1e-3:
+            continue
+        heading = yaw + _wrap(math.atan2(dy, dx) - yaw)
+        dt = max(0.2, 1.5 * abs(heading - yaw) / p.yaw_rate)
+        segs.append(BaseSegment(t0=t, t1=t + dt, start=(x, y, yaw), end=(x, y, heading)))
+        t += dt
+        dt = max(0.3, 1.5 * dist / p.speed)
+        segs.append(BaseSegment(t0=t, t1=t + dt, start=(x, y, heading), end=(float(w[0]), float(w[1]), heading)))
+        t += dt
+        x, y, yaw = float(w[0]), float(w[1]), heading
+    target_yaw = yaw + _wrap(final_yaw - yaw)
+    dt = max(0.2, 1.5 * abs(target_yaw - yaw) / p.yaw_rate)
+    segs.append(BaseSegment(t0=t, t1=t + dt, start=(x, y, yaw), end=(x, y, target_yaw)))
+    return tuple(segs)
+
+
+def evaluate_segments(segments, hold, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Desired (x, y, yaw) and velocity at time t (cubic time scaling, zero end velocity)."""
+    if not segments:
+        return np.array(hold, dtype=float), np.zeros(3)
+    if t >= segments[-1].t1:
+        return np.array(segments[-1].end, dtype=float), np.zeros(3)
+    for s in segments:
+        if t < s.t1:
+            if t < s.t0:
+                return np.array(s.start, dtype=float), np.zeros(3)
+            T = s.t1 - s.t0
+            tau = (t - s.t0) / T
+            sig = 3 * tau ** 2 - 2 * tau ** 3
+            dsig = (6 * tau - 6 * tau ** 2) / T
+            a, b = np.array(s.start), np.array(s.end)
+            return a + sig * (b - a), dsig * (b - a)
+    return np.array(segments[-1].end, dtype=float), np.zeros(3)
+
+
+class FetchNavigation(LeafSystem):
+    """Plans and drives the base to the free spot nearest a world point.
+
+    .. pydrake_system::
+
+        name: FetchNavigation
+        input_ports:
+        - command
+        - robot_state
+        output_ports:
+        - base_desired
+        - head_desired
+        - state
+
+    `command` is a NavCommand (abstract); `robot_state` the Fetch state [q; v] (15 + 15).
+    `base_desired` is [x, y, yaw, vx, vy, vyaw] for the base PD actuators; `head_desired`
+    [pan, tilt]. Planning happens in a periodic unrestricted update when a command with a
+    new seq arrives; the outputs read state (and time) only.
+    """
+
+    def __init__(self, *, planner: GridPlanner, params: NavParams, initial_pose, robot_q_index: dict):
+        super().__init__()
+        self._planner = planner
+        self._p = params
+        self._iq = robot_q_index  # joint name -> index in robot q
+        self._nq = 15
+        init = NavState(hold=tuple(float(v) for v in initial_pose),
+                        head_final=(0.0, params.driving_tilt), head_driving=(0.0, params.driving_tilt))
+        self._state = self.DeclareAbstractState(AbstractValue.Make(init))
+        self._command = self.DeclareAbstractInputPort("command", AbstractValue.Make(NavCommand()))
+        self._robot_state = self.DeclareVectorInputPort("robot_state", 30)
+        self.DeclareVectorOutputPort("base_desired", 6, self._calc_base,
+                                     prerequisites_of_calc={self.abstract_state_ticket(self._state), self.time_ticket()})
+        self.DeclareVectorOutputPort("head_desired", 2, self._calc_head,
+                                     prerequisites_of_calc={self.abstract_state_ticket(self._state), self.time_ticket()})
+        self.DeclareStateOutputPort("state", self._state)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(params.period, 0.0, self._update)
+
+    def _base_q(self, x):
+        return np.array([x[self._iq["base_x_joint"]], x[self._iq["base_y_joint"]], x[self._iq["base_yaw_joint"]]])
+
+    def _update(self, context, state):
+        s: NavState = context.get_abstract_state(self._state).get_value()
+        cmd: NavCommand = self._command.Eval(context)
+        x = self._robot_state.Eval(context)
+        t = context.get_time()
+        if cmd.seq > s.seq:
+            s = self._start(cmd, x, t, s)
+        elif s.active:
+            s = self._check(s, x, t)
+        state.get_mutable_abstract_state(self._state).set_value(s)
+        return EventStatus.Succeeded()
+
+    def _start(self, cmd: NavCommand, x, t: float, s: NavState) -> NavState:
+        q = self._base_q(x)
+        target = np.asarray(cmd.p_W, dtype=float)
+        pts = self._planner.plan(q[:2], target, max_goal_distance=self._p.max_goal_distance)
+        if pts is None:
+            return replace(s, seq=cmd.seq, segments=(), hold=tuple(q), active=False,
+                           result="navigation failed: no reachable free spot near the point", success=False)
+        end = pts[-1]
+        d = target[:2] - end
+        final_yaw = math.atan2(d[1], d[0]) if np.linalg.norm(d) > 0.05 else q[2]
+        segs = make_segments(t, tuple(q), pts, final_yaw, self._p)
+        torso = x[self._iq["torso_lift_joint"]]
+        head_final = head_look_at(end, final_yaw, torso, target) if np.linalg.norm(d) > 0.05 \
+            else (0.0, self._p.driving_tilt)
+        return replace(s, seq=cmd.seq, segments=segs, hold=tuple(segs[-1].end), active=True,
+                       head_final=head_final, result="", success=False)
+
+    def _check(self, s: NavState, x, t: float) -> NavState:
+        end = s.segments[-1]
+        if t < end.t1:
+            return s
+        q = self._base_q(x)
+        err_p = math.hypot(q[0] - end.end[0], q[1] - end.end[1])
+        err_yaw = abs(_wrap(q[2] - end.end[2]))
+        head = np.array([x[self._iq["head_pan_joint"]], x[self._iq["head_tilt_joint"]]])
+        err_head = float(np.max(np.abs(head - np.asarray(s.head_final))))
+        if err_p < self._p.tol_position and err_yaw < self._p.tol_yaw and err_head < self._p.tol_head:
+            return replace(s, active=False, success=True,
+                           result=f"navigation succeeded: base at ({q[0]:.2f}, {q[1]:.2f}) facing the point")
+        if t > end.t1 + self._p.settle_timeout:
+            return replace(s, active=False, success=False,
+                           result=f"navigation failed: base stopped {err_p:.2f} m from the planned spot")
+        return s
+
+    def _calc_base(self, context, output: BasicVector):
+        s: NavState = context.get_abstract_state(self._state).get_value()
+        q, v = evaluate_segments(s.segments, s.hold, context.get_time())
+        output.SetFromVector(np.concatenate([q, v]))
+
+    def _calc_head(self, context, output: BasicVector):
+        s: NavState = context.get_abstract_state(self._state).get_value()
+        t = context.get_time()
+        # The head turns to the target during the final turn in place.
+        if s.segments and t < s.segments[-1].t0:
+            output.SetFromVector(np.array(s.head_driving))
+        else:
+            output.SetFromVector(np.array(s.head_final))
