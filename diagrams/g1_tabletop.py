@@ -64,7 +64,6 @@ from pydrake.systems.primitives import (
     ConstantValueSource,
     ConstantVectorSource,
     LogVectorOutput,
-    PassThrough,
 )
 from pydrake.systems.sensors import CameraInfo, RgbdSensor, RgbdSensorDiscrete
 

@@ -2,7 +2,6 @@
 builds, simulates and shows its objects, the command line writes what it promises and
 rejects bad input with one line."""
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -14,7 +13,7 @@ import app
 from common.errors import UserError
 from diagrams.g1_run import head_camera_image, label_image, run_instance
 from diagrams.g1_scenario import (
-    REPO, Scenario, list_scenarios, load_scenario, load_scenario_file, sample_instance, with_overrides)
+    Scenario, list_scenarios, load_scenario, load_scenario_file, sample_instance, with_overrides)
 from diagrams.g1_tabletop import arm_joint_names, build_g1_station, load_station_config, make_control_plant
 from systems.types import ArmParameters, ControlParameters
 
