@@ -292,13 +292,12 @@ class _ParameterPins(LeafSystem):
         - control_parameters
     """
 
-    def __init__(self, *, pins):
+    def __init__(self, *, pins, model_value: ControlParameters):
         super().__init__()
         self._pins = pins
-        self._in = self.DeclareAbstractInputPort("control_parameters", Value(default_control_parameters(
-            load_station_config())))
+        self._in = self.DeclareAbstractInputPort("control_parameters", Value(model_value))
         self.DeclareAbstractOutputPort(
-            "control_parameters", lambda: Value(default_control_parameters(load_station_config())),
+            "control_parameters", lambda: Value(model_value),
             lambda context, value: value.set_value(self._pins(self._in.Eval(context))))
 
 
@@ -330,7 +329,8 @@ def add_parameter_source(builder, source: ParameterSource, cfg: dict, sensor):
     systems["rag_selector"] = selector
     out = selector.get_control_parameters_output_port()
     if source.pins is not None:
-        pins = builder.AddNamedSystem("parameter_pins", _ParameterPins(pins=source.pins))
+        pins = builder.AddNamedSystem("parameter_pins", _ParameterPins(
+            pins=source.pins, model_value=default_control_parameters(cfg)))
         builder.Connect(out, pins.get_input_port())
         out = pins.get_output_port()
     return out, systems
