@@ -166,11 +166,13 @@ def selection_summary(station: G1Station, context) -> dict:
 
 
 def run_instance(instance: Instance, *, record_dir: Path | None = None, duration: float | None = None,
-                 control_parameters=None, source=None, name: str = "") -> RunResult:
-    """Simulates `instance`; the summary is also written to record_dir."""
+                 control_parameters=None, source=None, name: str = "", cfg: dict | None = None) -> RunResult:
+    """Simulates `instance`; the summary is also written to record_dir. `cfg` replaces the
+    station configuration (models/g1/g1_station.yaml), e.g. for benchmark variants."""
     duration = float(duration if duration is not None else instance.scenario.duration)
     meshcat = Meshcat() if record_dir is not None else None
-    station = build_g1_station(instance, meshcat=meshcat, control_parameters=control_parameters, source=source)
+    station = build_g1_station(instance, meshcat=meshcat, control_parameters=control_parameters, source=source,
+                               cfg=cfg)
     simulator = Simulator(station.diagram)
     context = simulator.get_mutable_context()
     station.initialize_context(context)

@@ -1,6 +1,7 @@
 """Builds the G1 tabletop station Diagram for one randomized scenario instance.
 
-    SceneGraph ─► RgbdSensorDiscrete (head, d435_link)          ─► [perception: issue 5]
+    plant state ─► render_poses ─► render_scene_graph ─► RgbdSensorDiscrete (head, d435_link)
+                                                    ─► RgbdSensor (on demand) ─► VlmClassifier
     control_parameters (ConstantValueSource: pinned gains; RagSelector with retrieval)
     plant (joint state, net actuation) ─► ExternalForceEstimator_{side} ─► F_ext
     HandMotionSource ─► X_WD ─► CartesianImpedance_{side} (K, D from control_parameters, 50 Hz)
@@ -37,6 +38,7 @@ from pydrake.geometry import (
     RenderEngineVtkParams,
     Rgba,
     Role,
+    SceneGraph,
 )
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.inverse_kinematics import (
@@ -48,6 +50,7 @@ from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
+    MultibodyPlant,
     MultibodyPlantConfig,
 )
 from pydrake.multibody.tree import PdControllerGains
@@ -65,6 +68,7 @@ from pydrake.systems.primitives import (
     ConstantVectorSource,
     LogVectorOutput,
 )
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.systems.sensors import CameraInfo, RgbdSensor, RgbdSensorDiscrete
 
 from common.errors import UserError
@@ -247,6 +251,7 @@ class G1Station:
     params_port: object  # the output port carrying ControlParameters
     perception: dict     # "vlm", "rag_selector" systems when present
     meshcat_visualizer: object = None
+    render_world: RenderWorld | None = None  # what the cameras see (None without camera)
     extra: dict = field(default_factory=dict)
 
     def initialize_context(self, root_context) -> None:
@@ -336,6 +341,35 @@ def add_parameter_source(builder, source: ParameterSource, cfg: dict, sensor):
     return out, systems
 
 
+def add_scene(plant, instance: Instance, cfg: dict, hands0: dict):
+    """Adds the table, the floor and the instance's objects (welded fixtures, free bodies at
+    their sampled poses as default poses). Returns (X_WT, object name -> body, name -> X_WO)."""
+    parser = Parser(plant)
+    parser.SetAutoRenaming(True)
+    X_WT = RigidTransform(cfg["table_xyz"])
+    table = parser.AddModels(str(OBJECTS / "table.sdf"))[0]
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table", table), X_WT)
+
+    floor = parser.AddModels(str(OBJECTS / "floor.sdf"))[0]
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("floor", floor))
+
+    object_bodies, X_WO = {}, {}
+    for o in instance.scenario.objects:
+        mi = parser.AddModels(str(OBJECTS / o.model))[0]
+        plant.RenameModelInstance(mi, o.name)
+        body = plant.GetBodyByName(Path(o.model).stem, mi)
+        dxyz, drpy = instance.object_offsets[o.name]
+        X_FO = RigidTransform(RollPitchYaw(np.add(o.rpy, drpy)), np.add(o.xyz, dxyz))
+        X_WF = resolve_frame_pose(o.relative_to, table=X_WT, objects={}, hands=hands0)
+        X_WO[o.name] = X_WF.multiply(X_FO)
+        if o.fixed:
+            plant.WeldFrames(plant.world_frame(), body.body_frame(), X_WO[o.name])
+        else:
+            plant.SetDefaultFloatingBaseBodyPose(body, X_WO[o.name])
+        object_bodies[o.name] = body
+    return X_WT, object_bodies, X_WO
+
+
 def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: ControlParameters | None = None,
                      source: ParameterSource | None = None, camera: bool = True,
                      cfg: dict | None = None) -> G1Station:
@@ -354,29 +388,7 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
     control = make_control_plant(cfg, instance.initial_posture)
     hands0 = {f"{side}_hand": control.hand_pose(side) for side in ARMS}
 
-    parser = Parser(plant)
-    parser.SetAutoRenaming(True)
-    X_WT = RigidTransform(cfg["table_xyz"])
-    table = parser.AddModels(str(OBJECTS / "table.sdf"))[0]
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table", table), X_WT)
-
-    floor = parser.AddModels(str(OBJECTS / "floor.sdf"))[0]
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("floor", floor))
-
-    object_bodies, X_WO = {}, {}
-    for o in scenario.objects:
-        mi = parser.AddModels(str(OBJECTS / o.model))[0]
-        plant.RenameModelInstance(mi, o.name)
-        body = plant.GetBodyByName(Path(o.model).stem, mi)
-        dxyz, drpy = instance.object_offsets[o.name]
-        X_FO = RigidTransform(RollPitchYaw(np.add(o.rpy, drpy)), np.add(o.xyz, dxyz))
-        X_WF = resolve_frame_pose(o.relative_to, table=X_WT, objects={}, hands=hands0)
-        X_WO[o.name] = X_WF.multiply(X_FO)
-        if o.fixed:
-            plant.WeldFrames(plant.world_frame(), body.body_frame(), X_WO[o.name])
-        else:
-            plant.SetDefaultFloatingBaseBodyPose(body, X_WO[o.name])
-        object_bodies[o.name] = body
+    X_WT, object_bodies, X_WO = add_scene(plant, instance, cfg, hands0)
 
     plant.Finalize()
     plant.SetDefaultPositions(g1, control.q0)
@@ -402,11 +414,12 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
     hand_motion = builder.AddNamedSystem("hand_motion", HandMotionSource(
         plans=plans, gripper_ramp=cfg["control"]["gripper_ramp"]))
 
-    sensor, perception_sensor = None, None
+    sensor, perception_sensor, render_world = None, None, None
     if camera or source.vlm:
-        sensor, make_sensor = add_head_camera(builder, plant, scene_graph, g1, cfg, instance)
+        render_world = add_render_world(builder, plant, cfg, instance, hands0)
+        sensor, make_sensor = add_head_camera(builder, render_world, cfg, instance)
         if source.vlm:
-            perception_sensor = add_perception_camera(builder, scene_graph, make_sensor)
+            perception_sensor = add_perception_camera(builder, render_world, make_sensor)
     params_port, perception = add_parameter_source(builder, source, cfg, perception_sensor)
 
     # Compliance: per arm, an external-force estimate from the joint controllers' torques
@@ -498,7 +511,8 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
                      hand_motion=hand_motion, object_bodies=object_bodies, X_WO=X_WO,
                      initial_hand_poses=hands0,
                      free_objects=[o.name for o in scenario.objects if not o.fixed],
-                     params_port=params_port, perception=perception, meshcat_visualizer=visualizer)
+                     params_port=params_port, perception=perception, meshcat_visualizer=visualizer,
+                     render_world=render_world)
 
 
 def camera_pose_in_body(instance: Instance) -> RigidTransform:
@@ -507,38 +521,73 @@ def camera_pose_in_body(instance: Instance) -> RigidTransform:
     return RigidTransform(RollPitchYaw(drpy), dxyz).multiply(RigidTransform(R_BC))
 
 
-def add_head_camera(builder, plant, scene_graph, g1, cfg: dict, instance: Instance):
+@dataclass
+class RenderWorld:
+    """The render-only copy of the station the cameras look at (see add_render_world)."""
+
+    plant: object        # MultibodyPlant, not part of the diagram (never simulated)
+    scene_graph: object  # SceneGraph "render_scene_graph", holds the VTK renderer
+    g1: object
+
+
+def add_render_world(builder, plant, cfg: dict, instance: Instance, hands0: dict) -> RenderWorld:
+    """A second SceneGraph, for the cameras only, posed from the simulation plant's state.
+
+    SceneGraph updates the poses in every render engine it holds whenever any geometry
+    query is made, so a renderer in the simulation's SceneGraph costs a VTK pose update of
+    every visual at every contact query (~1 ms per physics step with the G1's meshes), even
+    though the camera renders at 1 Hz. Here the same models (add_g1, add_scene: same
+    order, so the same state layout) are registered in a render-only plant whose geometry
+    poses come from `MultibodyPositionToGeometryPose` on the simulation plant's state; that
+    chain is evaluated only when a camera renders."""
+    render_plant = MultibodyPlant(0.0)
+    render_sg = builder.AddNamedSystem("render_scene_graph", SceneGraph())
+    render_plant.RegisterAsSourceForSceneGraph(render_sg)
+    g1 = add_g1(render_plant, cfg, actuators=False)
+    add_scene(render_plant, instance, cfg, hands0)
+    render_plant.Finalize()
+    if render_plant.GetPositionNames() != plant.GetPositionNames():
+        raise RuntimeError("the render plant's positions differ from the simulation plant's")
+    to_pose = builder.AddNamedSystem("render_poses", MultibodyPositionToGeometryPose(
+        render_plant, input_multibody_state=True))
+    builder.Connect(plant.get_state_output_port(), to_pose.get_input_port())
+    builder.Connect(to_pose.get_output_port(), render_sg.get_source_pose_port(render_plant.get_source_id()))
+    return RenderWorld(plant=render_plant, scene_graph=render_sg, g1=g1)
+
+
+def add_head_camera(builder, world: RenderWorld, cfg: dict, instance: Instance):
     c = cfg["camera"]
     renderer = "vtk"
-    if not scene_graph.HasRenderer(renderer):
+    if not world.scene_graph.HasRenderer(renderer):
         light = LightParameter(type="directional", color=Rgba(1, 1, 1, 1), intensity=instance.light_intensity,
                                direction=np.asarray(instance.light_direction), frame="world")
         fill = LightParameter(type="directional", color=Rgba(1, 1, 1, 1), intensity=0.35 * instance.light_intensity,
                               direction=np.array([0.0, 0.0, 1.0]), frame="camera")
-        scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(RenderEngineVtkParams(
+        world.scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(RenderEngineVtkParams(
             lights=[light, fill], default_clear_color=[0.82, 0.86, 0.90])))
     info = CameraInfo(width=c["width"], height=c["height"], focal_x=c["fx"], focal_y=c["fy"],
                       center_x=c["width"] / 2 - 0.5, center_y=c["height"] / 2 - 0.5)
     core = RenderCameraCore(renderer, info, ClippingRange(c["near"], c["far"]), RigidTransform())
-    body = plant.GetBodyByName("d435_link", g1)
+    body = world.plant.GetBodyByName("d435_link", world.g1)
+
     def make_sensor():
-        return RgbdSensor(parent_id=plant.GetBodyFrameIdOrThrow(body.index()),
+        return RgbdSensor(parent_id=world.plant.GetBodyFrameIdOrThrow(body.index()),
                           X_PB=camera_pose_in_body(instance),
                           color_camera=ColorRenderCamera(core, False),
                           depth_camera=DepthRenderCamera(core, DepthRange(c["depth_min"], c["depth_max"])))
 
     discrete = builder.AddNamedSystem("head_camera", RgbdSensorDiscrete(
         sensor=make_sensor(), period=1.0 / c["rate_hz"], render_label_image=False))
-    builder.Connect(scene_graph.get_query_output_port(), discrete.query_object_input_port())
+    builder.Connect(world.scene_graph.get_query_output_port(), discrete.query_object_input_port())
     return discrete, make_sensor
 
 
-def add_perception_camera(builder, scene_graph, make_sensor):
+def add_perception_camera(builder, world: RenderWorld, make_sensor):
     """The same head camera, rendering only when evaluated: perception classifies in its
     initialization event, before the streaming camera's first sample exists (the discrete
     sensor's output is a blank image until then)."""
     sensor = builder.AddNamedSystem("head_camera_on_demand", make_sensor())
-    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    builder.Connect(world.scene_graph.get_query_output_port(), sensor.query_object_input_port())
     return sensor
 
 
