@@ -47,11 +47,12 @@ def check_outcome(check, columns, rows) -> dict:
             fz = f[:, 2]
             inside = (fz >= check.min) & (fz <= check.max)
             frac = float(inside.mean()) if len(inside) else 0.0
-            result.update(passed=bool(frac >= check.fraction), value=frac,
-                          mean_normal_force=float(fz.mean()) if len(fz) else 0.0,
+            mean = float(fz.mean()) if len(fz) else 0.0
+            result.update(passed=bool(frac >= check.fraction), value=frac, mean_normal_force=mean,
                           reason="" if frac >= check.fraction else
+                          "the run ended before the press window" if not len(fz) else
                           f"normal force in [{check.min}, {check.max}] N for {frac:.0%} of the press "
-                          f"(< {check.fraction:.0%}; mean {fz.mean():.1f} N)")
+                          f"(< {check.fraction:.0%}; mean {mean:.1f} N)")
         return result
     force = _col(columns, rows, f"{check.object}_force")
     z = _col(columns, rows, f"{check.object}_z")

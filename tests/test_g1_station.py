@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from pydrake.math import RigidTransform
 
 import app
 from common.errors import UserError
@@ -79,6 +80,38 @@ def test_scenario_builds_simulates_and_head_camera_sees_its_objects(name):
     result.station.initialize_context(context)
     visible = _task_objects_visible(result.station, context)
     assert all(visible.values()), visible
+
+
+def test_camera_sees_the_simulated_state_through_the_render_world():
+    station = build_g1_station(sample_instance(load_scenario("g1/grasp_lift"), nominal=True))
+    context = station.diagram.CreateDefaultContext()
+    station.initialize_context(context)
+    body = station.object_bodies["wooden_block"]
+    before = np.argwhere(label_image(station, context) == int(body.index())).mean(axis=0)
+    plant_context = station.plant.GetMyMutableContextFromRoot(context)
+    X = station.plant.GetFreeBodyPose(plant_context, body)
+    station.plant.SetFreeBodyPose(plant_context, body, RigidTransform(X.rotation(), X.translation() + [0, 0.1, 0]))
+    after = np.argwhere(label_image(station, context) == int(body.index())).mean(axis=0)
+    # +y in world is to the image's left (the camera looks along +x): the block's column falls.
+    assert before[1] - after[1] > 40
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_idle_hands_start_clear_of_the_table(name):
+    scenario = load_scenario(name)
+    idle = [side for side in ("left", "right") if not scenario.arm(side).waypoints]
+    for seed in (scenario.seed, scenario.seed + 1):
+        station = build_g1_station(sample_instance(scenario, seed), camera=False)
+        context = station.diagram.CreateDefaultContext()
+        station.initialize_context(context)
+        sg = station.scene_graph
+        query = sg.get_query_output_port().Eval(sg.GetMyContextFromRoot(context))
+        inspector = query.inspector()
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(0.03):
+            names = [station.plant.GetBodyFromFrameId(inspector.GetFrameId(g)).name() for g in (pair.id_A, pair.id_B)]
+            if "table" in names:
+                other = next(n for n in names if n != "table")
+                assert other.split("_")[0] not in idle, f"{name} seed {seed}: {other} {pair.distance:.3f} m above the table"
 
 
 def test_head_camera_image_differs_between_scenes():

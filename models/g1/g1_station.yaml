@@ -53,9 +53,11 @@ gripper:
   tcp_x: 0.095                         # hand (tool) point H: between the fingers [m]
 
 # The simulated plant: discrete SAP-family solver (the PD actuators need it) with
-# hydroelastic contact where both geometries have hydroelastic properties.
+# hydroelastic contact where both geometries have hydroelastic properties. SAP is
+# implicit in contact and in the PD actuators, so 10 ms (two steps per 50 Hz control
+# period) is stable; benchmarks/g1_station.py --time-step compares it with 5 ms.
 plant:
-  time_step: 0.005
+  time_step: 0.01
   contact_model: hydroelastic_with_fallback
   discrete_contact_approximation: lagged
 
@@ -107,10 +109,10 @@ table_xyz: [0.55, 0.0, 0.78]
 # joints by name): hands beside the work area, out of the head camera's view of the table.
 default_posture:
   left_shoulder_pitch_joint: -0.3
-  left_shoulder_roll_joint: 0.5
+  left_shoulder_roll_joint: 0.65
   left_elbow_joint: 0.2
-  left_wrist_pitch_joint: 0.8
+  left_wrist_pitch_joint: 0.6
   right_shoulder_pitch_joint: -0.3
-  right_shoulder_roll_joint: -0.5
+  right_shoulder_roll_joint: -0.65
   right_elbow_joint: 0.2
-  right_wrist_pitch_joint: 0.8
+  right_wrist_pitch_joint: 0.6
