@@ -52,11 +52,15 @@ class Waypoint:
     t: float = float("nan")
     # Position of the hand point H [m], in the frame named by `relative_to`. Required.
     xyz: list[float] = field(default_factory=list)
-    # Hand orientation roll, pitch, yaw [rad] in world.
+    # Hand orientation roll, pitch, yaw [rad] in world (see turn_with_frame).
     rpy: list[float] = field(default_factory=lambda: [0.0, 0.6, 0.0])
     # "world", "table", or the name of a scene object (its initial pose, position only):
     # then the waypoint moves with the object when placement is randomized.
     relative_to: str = "table"
+    # If true, the hand's yaw also turns with the frame's yaw (R = Rz(yaw_F) R(rpy)), and
+    # `xyz` with it: e.g. to close the fingers across a yawed box's faces rather than
+    # across its diagonal.
+    turn_with_frame: bool = False
 
 
 @dataclass(kw_only=True)

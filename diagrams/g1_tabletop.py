@@ -403,7 +403,13 @@ def build_g1_station(instance: Instance, *, meshcat=None, control_parameters: Co
         times, poses = [0.0], [hands0[f"{side}_hand"]]
         for w in arm.waypoints:
             X_WF = resolve_frame_pose(w.relative_to, table=X_WT, objects=X_WO, hands=hands0)
-            X = RigidTransform(RollPitchYaw(w.rpy), X_WF.multiply(np.asarray(w.xyz, dtype=float)))
+            R = RotationMatrix(RollPitchYaw(w.rpy))
+            if w.turn_with_frame:
+                full = X_WO.get(w.relative_to, X_WF)
+                Rz = RotationMatrix.MakeZRotation(RollPitchYaw(full.rotation()).yaw_angle())
+                X_WF = RigidTransform(Rz, X_WF.translation())
+                R = Rz.multiply(R)
+            X = RigidTransform(R, X_WF.multiply(np.asarray(w.xyz, dtype=float)))
             if w.t <= 0.0:
                 times, poses = [0.0], [X]
             else:

@@ -114,6 +114,23 @@ def test_idle_hands_start_clear_of_the_table(name):
                 assert other.split("_")[0] not in idle, f"{name} seed {seed}: {other} {pair.distance:.3f} m above the table"
 
 
+def test_waypoints_that_turn_with_the_frame_follow_the_objects_yaw():
+    from pydrake.math import RollPitchYaw
+    scenario = load_scenario("g1/grasp_lift")
+    instance = sample_instance(scenario, 4)
+    yaw = instance.object_offsets["wooden_block"][1][2]
+    assert abs(yaw) > 0.1
+    station = build_g1_station(instance, camera=False)
+    plan = station.hand_motion._plans["right"]
+    X_WO = station.X_WO["wooden_block"]
+    grasp = plan.poses[3]  # t = 2.5: the hand point at the block's centre + 1.2 cm
+    assert RollPitchYaw(grasp.rotation()).yaw_angle() == pytest.approx(yaw, abs=1e-9)
+    assert np.allclose(grasp.translation(), X_WO.translation() + [0, 0, 0.012], atol=1e-9)
+    approach = plan.poses[1]  # 7 cm behind the block along its own x axis
+    offset = approach.translation() - X_WO.translation()
+    assert np.allclose(offset[:2], -0.07 * np.array([np.cos(yaw), np.sin(yaw)]), atol=1e-9)
+
+
 def test_head_camera_image_differs_between_scenes():
     images = []
     for name in ("g1/grasp_lift", "g1/apply_pressure"):
