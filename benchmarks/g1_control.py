@@ -64,6 +64,15 @@ def failure(summary: dict) -> str:
     return "; ".join(f"{c.get('object') or c.get('arm')}: {c['reason']}" for c in summary["outcomes"] if not c["passed"])
 
 
+def first_failure(runs: list[dict]) -> str:
+    """The reason of the first failed run (seed order), with its seed; "" if all passed."""
+    for r in runs:
+        reason = failure(r)
+        if reason:
+            return f"seed {r['seed']}: {reason}"
+    return ""
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=1, help="seeds per row (the scenario's seed, then +1, ...)")
@@ -108,7 +117,7 @@ def main() -> int:
             "baseline_max_contact_force": med(base, "max_contact_force"),
             "baseline_max_virtual_force": med(base, "max_virtual_force"),
             "baseline_success": sum(r["success"] for r in base) / len(base),
-            "failure": failure(ours[0]), "baseline_failure": failure(base[0]),
+            "failure": first_failure(ours), "baseline_failure": first_failure(base),
         }
         rows.append(row)
         paper = f"{kz_paper:g}/{dz_paper:g}" if kz_paper is not None else "-"
