@@ -315,9 +315,11 @@ class Instance:
     light_direction: tuple
 
 
-def sample_instance(scenario: Scenario, seed: int | None = None, *, nominal: bool = False) -> Instance:
+def sample_instance(scenario: Scenario, seed: int | None = None, *, nominal: bool = False,
+                    cfg: dict | None = None) -> Instance:
     """Draws the randomized instance for `seed` (default: the scenario's seed).
-    `nominal=True` applies no randomization at all."""
+    `nominal=True` applies no randomization at all. `cfg` is the station configuration
+    whose default_posture the scenario's initial_posture overrides (default: the file)."""
     seed = scenario.seed if seed is None else int(seed)
     r = scenario.randomization if not nominal else Randomization(
         camera_xyz=0, camera_rpy=0, object_xy=0, object_yaw=0, arm_joints=0,
@@ -330,7 +332,7 @@ def sample_instance(scenario: Scenario, seed: int | None = None, *, nominal: boo
         if o.fixed or not o.jitter or o.relative_to in ("left_hand", "right_hand"):
             dxy, dyaw = np.zeros(2), 0.0
         offsets[o.name] = ((float(dxy[0]), float(dxy[1]), 0.0), (0.0, 0.0, float(dyaw)))
-    posture = {**default_posture(), **scenario.initial_posture}
+    posture = {**default_posture(cfg), **scenario.initial_posture}
     for joint in sorted(posture):
         jitter = 0.0 if "finger" in joint else rng.uniform(-r.arm_joints, r.arm_joints)
         posture[joint] = float(posture[joint] + jitter)
@@ -342,9 +344,25 @@ def sample_instance(scenario: Scenario, seed: int | None = None, *, nominal: boo
                     camera_offset=cam, light_intensity=intensity, light_direction=tuple(d))
 
 
-def default_posture() -> dict:
+STATION_CONFIG = REPO / "models" / "g1" / "g1_station.yaml"
+
+
+def load_station_config() -> dict:
+    """models/g1/g1_station.yaml (the one reader of it; g1_tabletop re-exports this)."""
+    try:
+        cfg = yaml.safe_load(STATION_CONFIG.read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise UserError(f"{STATION_CONFIG.relative_to(REPO)}: {str(e).splitlines()[0]}") from e
+    if not isinstance(cfg, dict):
+        raise UserError(f"{STATION_CONFIG.relative_to(REPO)}: expected a mapping at the top level")
+    return cfg
+
+
+def default_posture(cfg: dict | None = None) -> dict:
     """The station's starting posture (models/g1/g1_station.yaml: default_posture)."""
-    cfg = yaml.safe_load((REPO / "models" / "g1" / "g1_station.yaml").read_text())
+    cfg = cfg if cfg is not None else load_station_config()
+    if "default_posture" not in cfg:
+        raise UserError(f"{STATION_CONFIG.relative_to(REPO)}: default_posture: missing")
     return dict(cfg["default_posture"])
 
 

@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 from pydrake.common.value import Value
 from pydrake.geometry import (
     ClippingRange,
@@ -72,7 +71,7 @@ from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.systems.sensors import CameraInfo, RgbdSensor, RgbdSensorDiscrete
 
 from common.errors import UserError
-from diagrams.g1_scenario import Instance
+from diagrams.g1_scenario import Instance, load_station_config
 from systems.force_estimator import ExternalForceEstimator
 from systems.gravity_compensation import GravityCompensation
 from systems.impedance import CartesianImpedance
@@ -91,10 +90,6 @@ ROBOT = "g1_station"  # model instance name (the URDF's robot name)
 
 # Drake's camera frame C (z forward, x right, y down) in the d435_link frame B (x forward, z up).
 R_BC = RotationMatrix(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]))
-
-
-def load_station_config() -> dict:
-    return yaml.safe_load((G1_DIR / "g1_station.yaml").read_text())
 
 
 def arm_joint_names(side: str) -> list[str]:
