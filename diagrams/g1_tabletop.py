@@ -556,18 +556,35 @@ def add_render_world(builder, plant, cfg: dict, instance: Instance, hands0: dict
     return RenderWorld(plant=render_plant, scene_graph=render_sg, g1=g1)
 
 
+CLEAR_COLOR = [0.82, 0.86, 0.90]  # the renderer's background
+FILL_RATIO = 0.35                  # fill light (camera frame) relative to the key light
+
+
+def camera_info(cfg: dict) -> CameraInfo:
+    """The head camera's intrinsics (models/g1/g1_station.yaml: camera)."""
+    c = cfg["camera"]
+    return CameraInfo(width=c["width"], height=c["height"], focal_x=c["fx"], focal_y=c["fy"],
+                      center_x=c["width"] / 2 - 0.5, center_y=c["height"] / 2 - 0.5)
+
+
+def make_lights(intensity: float, direction) -> list:
+    """A directional key light in world from `direction`, and a fill light from the camera."""
+    d = np.asarray(direction, dtype=float)
+    d = d / np.linalg.norm(d)
+    return [LightParameter(type="directional", color=Rgba(1, 1, 1, 1), intensity=float(intensity),
+                           direction=d, frame="world"),
+            LightParameter(type="directional", color=Rgba(1, 1, 1, 1), intensity=FILL_RATIO * float(intensity),
+                           direction=np.array([0.0, 0.0, 1.0]), frame="camera")]
+
+
 def add_head_camera(builder, world: RenderWorld, cfg: dict, instance: Instance):
     c = cfg["camera"]
     renderer = "vtk"
     if not world.scene_graph.HasRenderer(renderer):
-        light = LightParameter(type="directional", color=Rgba(1, 1, 1, 1), intensity=instance.light_intensity,
-                               direction=np.asarray(instance.light_direction), frame="world")
-        fill = LightParameter(type="directional", color=Rgba(1, 1, 1, 1), intensity=0.35 * instance.light_intensity,
-                              direction=np.array([0.0, 0.0, 1.0]), frame="camera")
         world.scene_graph.AddRenderer(renderer, MakeRenderEngineVtk(RenderEngineVtkParams(
-            lights=[light, fill], default_clear_color=[0.82, 0.86, 0.90])))
-    info = CameraInfo(width=c["width"], height=c["height"], focal_x=c["fx"], focal_y=c["fy"],
-                      center_x=c["width"] / 2 - 0.5, center_y=c["height"] / 2 - 0.5)
+            lights=make_lights(instance.light_intensity, instance.light_direction),
+            default_clear_color=CLEAR_COLOR)))
+    info = camera_info(cfg)
     core = RenderCameraCore(renderer, info, ClippingRange(c["near"], c["far"]), RigidTransform())
     body = world.plant.GetBodyByName("d435_link", world.g1)
 

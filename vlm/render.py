@@ -35,11 +35,9 @@ from pydrake.geometry import (
     ClippingRange,
     ColorRenderCamera,
     Cylinder,
-    LightParameter,
     MakeRenderEngineVtk,
     RenderCameraCore,
     RenderEngineVtkParams,
-    Rgba,
     Sphere,
 )
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -47,12 +45,14 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.sensors import CameraInfo
 
 from diagrams.g1_scenario import Instance, list_scenarios, load_scenario
 from diagrams.g1_tabletop import (
+    CLEAR_COLOR,
     OBJECTS,
     add_g1,
+    camera_info,
+    make_lights,
     camera_pose_in_body,
     load_station_config,
     resolve_frame_pose,
@@ -62,8 +62,6 @@ from systems.types import ARMS
 
 log = logging.getLogger(__name__)
 
-CLEAR_COLOR = [0.82, 0.86, 0.90]  # = add_head_camera's default_clear_color
-FILL_RATIO = 0.35                  # = add_head_camera's fill light, relative to the key light
 NOMINAL_LIGHT_DIRECTION = (0.3, 0.2, -1.0)
 
 # Key-light presets (intensity, direction before normalisation), spanning the scenarios'
@@ -113,21 +111,6 @@ OCCLUDERS: tuple[Prop, ...] = (
     Prop("vase", "cylinder", (0.045, 0.60), (0.90, 0.90, 0.88, 1)),
 )
 PARK_Z = -20.0  # parked bodies stand here: far outside the camera's clipping range
-
-
-def camera_info(cfg: dict) -> CameraInfo:
-    c = cfg["camera"]
-    return CameraInfo(width=c["width"], height=c["height"], focal_x=c["fx"], focal_y=c["fy"],
-                      center_x=c["width"] / 2 - 0.5, center_y=c["height"] / 2 - 0.5)
-
-
-def make_lights(intensity: float, direction) -> list:
-    d = np.asarray(direction, dtype=float)
-    d = d / np.linalg.norm(d)
-    return [LightParameter(type="directional", color=Rgba(1, 1, 1, 1), intensity=float(intensity),
-                           direction=d, frame="world"),
-            LightParameter(type="directional", color=Rgba(1, 1, 1, 1), intensity=FILL_RATIO * float(intensity),
-                           direction=np.array([0.0, 0.0, 1.0]), frame="camera")]
 
 
 @dataclass(frozen=True, kw_only=True)
