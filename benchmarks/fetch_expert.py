@@ -4,6 +4,7 @@ over N episodes of a split (default: 100 test episodes) and the real-time factor
 
     python benchmarks/fetch_expert.py --episodes 100 [--split test] [--offset 0]
         [--scenario scenarios/fetch/pick_place.yaml] [--out out/bench_fetch] [--jobs 1]
+    python benchmarks/fetch_expert.py --seeds 900052 900073   # just these episodes
 
 Each episode is a fresh home (seeded). Prints a Markdown table (the README quotes it) and
 writes per-episode summaries to OUT/episodes.jsonl and the table to OUT/table.md. Long:
@@ -76,6 +77,8 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--split", default="test", choices=["train", "val", "test"])
     ap.add_argument("--offset", type=int, default=0, help="skip this many seeds of the split")
+    ap.add_argument("--seeds", type=int, nargs="+", default=None,
+                    help="run exactly these episode seeds (instead of --episodes / --split / --offset)")
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "fetch" / "pick_place.yaml"))
     ap.add_argument("--out", default=str(ROOT / "out" / "bench_fetch"))
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes (the machine is shared: keep 1-2)")
@@ -83,7 +86,7 @@ def main(argv=None) -> int:
 
     from systems.fetch_homes import split_seeds
 
-    seeds = split_seeds(args.split, args.episodes, offset=args.offset)
+    seeds = args.seeds if args.seeds else split_seeds(args.split, args.episodes, offset=args.offset)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []

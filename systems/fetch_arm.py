@@ -2,12 +2,18 @@
 space between postures, and the tool in straight Cartesian lines through Drake's
 DifferentialInverseKinematicsIntegrator (approach, descend, lift), and commands the fingers.
 
+The top-down tool turns to the commanded grasp yaw (perception: across a box's short side),
+taking the equivalent yaw (mod pi) nearest the base's. The pre-grasp / pre-place pose and the
+lift / retreat are raised over an obstacle beside the target (ArmCommand.clear_z, e.g. a
+headboard next to the object), so the joint-space swing in and out passes above it.
+
 Grasps are real contact grasps: the two finger boxes squeeze the object through the plant's
 hydroelastic contact (friction 1.0); nothing welds the object to the hand. A pick succeeds
 when, after lifting, the fingers are still held apart by something (proprioception only).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -15,6 +21,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
+from systems.fetch_geometry import yaw_near
 from systems.fetch_robot import ARM8, CARRY, FINGER_CLOSED, FINGER_OPEN, FINGERS, FetchKinematics, tool_rotation
 from systems.fetch_types import ArmCommand, ArmPhase, ArmState
 
@@ -41,11 +48,24 @@ class ArmParams:
     empty_gap: float = 0.003
     # Event period [s]; also the differential IK integrator's time step.
     period: float = 0.02
+    # Margin of the open fingertips (pick) or the held object's bottom (place) over the
+    # highest obstacle beside the target (ArmCommand.clear_z) during the swing in and out [m].
+    clear_margin: float = 0.08
+    # The pre-grasp / pre-place pose is raised for an obstacle up to this much over the
+    # target [m]; a taller one (a wall) cannot be cleared, the nominal approach is used.
+    max_raise: float = 0.5
+    # The grip point is this far above the fingertips [m] (the finger boxes reach 0.019 m
+    # past the tool frame).
+    fingertip_below_tool: float = 0.019
 
 
-def plan_pick(params: ArmParams, p_grasp, q_pre) -> tuple[ArmPhase, ...]:
+def plan_pick(params: ArmParams, p_grasp, q_pre, *, lift_z: float | None = None) -> tuple[ArmPhase, ...]:
+    """Raise, pre-grasp, descend, close, lift (by lift_height, or to lift_z if higher), check,
+    carry."""
     p = np.asarray(p_grasp, dtype=float)
     up = p + (0, 0, params.lift_height)
+    if lift_z is not None and lift_z > up[2]:
+        up[2] = lift_z
     return (
         ArmPhase(kind="joint", name="raise", q_to=CARRY, gripper=FINGER_OPEN),
         ArmPhase(kind="joint", name="pre-grasp", q_to=q_pre, gripper=FINGER_OPEN),
@@ -57,9 +77,12 @@ def plan_pick(params: ArmParams, p_grasp, q_pre) -> tuple[ArmPhase, ...]:
     )
 
 
-def plan_place(params: ArmParams, p_release, q_pre) -> tuple[ArmPhase, ...]:
+def plan_place(params: ArmParams, p_release, q_pre, *, lift_z: float | None = None) -> tuple[ArmPhase, ...]:
+    """Raise, pre-place, lower, open, retreat (by lift_height, or to lift_z if higher), stow."""
     p = np.asarray(p_release, dtype=float)
     up = p + (0, 0, params.lift_height)
+    if lift_z is not None and lift_z > up[2]:
+        up[2] = lift_z
     return (
         ArmPhase(kind="joint", name="raise", q_to=CARRY, gripper=FINGER_CLOSED),
         ArmPhase(kind="joint", name="pre-place", q_to=q_pre, gripper=FINGER_CLOSED),
@@ -68,6 +91,19 @@ def plan_place(params: ArmParams, p_release, q_pre) -> tuple[ArmPhase, ...]:
         ArmPhase(kind="cart", name="retreat", p_to=tuple(up), gripper=FINGER_OPEN),
         ArmPhase(kind="joint", name="stow", q_to=CARRY, gripper=FINGER_OPEN),
     )
+
+
+def pre_height(params: ArmParams, target_z: float, clear_z: float | None, low_below_tool: float) -> float:
+    """Tool height of the pre-grasp / pre-place pose (and of the lift / retreat): the nominal
+    `approach_height` over the target, raised so that the lowest part (`low_below_tool` under
+    the tool frame) passes `clear_margin` over an obstacle at `clear_z`, unless that is more
+    than `max_raise` over the target (a wall: not cleared anyway)."""
+    z = target_z + params.approach_height
+    if clear_z is not None:
+        need = clear_z + params.clear_margin + low_below_tool
+        if z < need <= target_z + params.max_raise:
+            z = need
+    return float(z)
 
 
 def _smooth(tau: float) -> float:
@@ -136,24 +172,47 @@ class FetchArm(LeafSystem):
 
     def _start(self, cmd: ArmCommand, x, t, s: ArmState, context) -> ArmState:
         q = x[:15]
-        yaw = float(q[self._kin.q_index["base_yaw_joint"]])
-        base = replace(s, seq=cmd.seq, kind=cmd.kind, yaw=yaw, result="", success=False)
+        base_yaw = float(q[self._kin.q_index["base_yaw_joint"]])
+        yaws = [base_yaw]
+        if cmd.kind == "pick" and cmd.yaw is not None:
+            # The equivalent grasp with the least wrist turn, then the same grasp turned by pi
+            # (the wrist roll may run out of range one way), then the base's yaw (a grasp off
+            # the object's axis beats none).
+            y0 = yaw_near(float(cmd.yaw), base_yaw)
+            yaws = [y0, y0 + (math.pi if y0 < base_yaw else -math.pi), base_yaw]
+        base = replace(s, seq=cmd.seq, kind=cmd.kind, yaw=yaws[0], result="", success=False)
         if cmd.kind == "pick":
             target = np.asarray(cmd.p_W, dtype=float)
+            # The lowest part swinging over an obstacle: the open fingertips.
+            low_below_tool = self._p.fingertip_below_tool
         elif cmd.kind == "place":
             if min(float(x[i]) for i in self._if) < self._p.empty_gap:
                 return replace(base, active=False, result="place failed: the gripper is empty (the object was dropped)")
             target = np.asarray(cmd.p_W, dtype=float) + (0, 0, cmd.grip_above_bottom + self._p.release_clearance)
+            # ... the held object's bottom.
+            low_below_tool = max(cmd.grip_above_bottom, self._p.fingertip_below_tool)
         else:
             return replace(base, active=False, result=f"arm: unknown command {cmd.kind!r}")
-        pre = target + (0, 0, self._p.approach_height)
-        q_pre = self._kin.solve_tool_ik(q, pre, yaw)
-        q_low = self._kin.solve_tool_ik(q, target, yaw, q_seed8=q_pre) if q_pre is not None else None
-        if q_pre is None or q_low is None:
+        raised = pre_height(self._p, float(target[2]), cmd.clear_z, low_below_tool)
+        nominal = float(target[2] + self._p.approach_height)
+        found = None
+        for yaw in yaws:
+            # A pre-pose raised over an obstacle first; out of reach, the nominal one.
+            for pre_z in ([raised, nominal] if raised > nominal else [nominal]):
+                q_pre = self._kin.solve_tool_ik(q, (target[0], target[1], pre_z), yaw)
+                if q_pre is not None:
+                    break
+            q_low = self._kin.solve_tool_ik(q, target, yaw, q_seed8=q_pre) if q_pre is not None else None
+            if q_low is not None:
+                found = (yaw, pre_z, q_pre)
+                break
+        if found is None:
             return replace(base, active=False,
                            result=f"{cmd.kind} failed: the point ({target[0]:.2f}, {target[1]:.2f}, {target[2]:.2f}) is out of the arm's reach")
-        plan = plan_pick(self._p, target, q_pre) if cmd.kind == "pick" else plan_place(self._p, target, q_pre)
-        s = replace(base, plan=plan, index=0, active=True)
+        yaw, pre_z, q_pre = found
+        plan = (plan_pick(self._p, target, q_pre, lift_z=pre_z) if cmd.kind == "pick"
+                else plan_place(self._p, target, q_pre, lift_z=pre_z))
+        s = replace(base, yaw=yaw, plan=plan, index=0, active=True)
         return self._enter(s, 0, x, t, context)
 
     def _enter(self, s: ArmState, index: int, x, t, context) -> ArmState:

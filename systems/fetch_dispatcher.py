@@ -5,10 +5,11 @@
 - `nav_to_point(box)`: backprojects the box centre with the depth and camera pose of the image
   it refers to (the retrieved frame, else the current head view) and sends the world point
   to FetchNavigation (nearest free goal, networkx A*, base trajectory).
-- `pick(box)`: box + head depth -> top-down grasp point (systems/fetch_geometry.estimate_grasp)
-  -> FetchArm.
-- `place(box)`: box + head depth -> point on the surface -> FetchArm, with the held object's
-  grasp height from the pick so the object is released just above the surface.
+- `pick(box)`: box + head depth -> top-down grasp point, yaw (across a box's short side) and
+  the height of obstacles beside the object (systems/fetch_geometry.estimate_grasp) -> FetchArm.
+- `place(box)`: box + head depth -> point on the surface and the height of obstacles beside it
+  -> FetchArm, with the held object's grasp height from the pick so the object is released
+  just above the surface.
 - invalid replies: the parser's structured error becomes the outcome; nothing moves.
 """
 from __future__ import annotations
@@ -20,7 +21,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
-from systems.fetch_geometry import Intrinsics, box_centre_point, estimate_grasp, estimate_place
+from systems.fetch_geometry import Intrinsics, box_centre_point, estimate_grasp, estimate_place, obstacle_height
 from systems.fetch_pose_graph import PoseGraph
 from systems.fetch_robot import FetchKinematics
 from systems.fetch_types import AgentAction, ArmCommand, ArmState, DispatchStatus, Immutable, NavCommand, NavState
@@ -108,6 +109,10 @@ class ActionDispatcher(LeafSystem):
         state.get_mutable_abstract_state(self._status).set_value(new)
         state.get_mutable_abstract_state(self._active).set_value(_Active())
 
+    def _base_yaw(self, context) -> float:
+        x = np.asarray(self._robot_state.Eval(context))
+        return float(x[self._kin.q_index["base_yaw_joint"]])
+
     def _ego(self, context):
         x = np.asarray(self._robot_state.Eval(context))
         X_WC = self._kin.X_WC(x[:15]).GetAsMatrix4()
@@ -153,12 +158,12 @@ class ActionDispatcher(LeafSystem):
                 self._finish(state, status, action.seq, text, key, "pick failed: already holding an object")
                 return
             X_WC, depth = self._ego(context)
-            g = estimate_grasp(self._K, X_WC, depth, p.box)
+            g = estimate_grasp(self._K, X_WC, depth, p.box, base_yaw=self._base_yaw(context))
             if g is None:
                 self._finish(state, status, action.seq, text, key,
                              "pick failed: nothing stands out of a surface inside the box")
                 return
-            cmd = ArmCommand(seq=action.seq, kind="pick", p_W=g.p_WG)
+            cmd = ArmCommand(seq=action.seq, kind="pick", p_W=g.p_WG, yaw=g.yaw, clear_z=g.clear_z)
             state.get_mutable_abstract_state(self._arm).set_value(cmd)
             self._begin(state, status, _Active(seq=action.seq, kind="pick", text=text,
                                                grip_above_bottom=g.p_WG[2] - g.surface_z))
@@ -172,7 +177,9 @@ class ActionDispatcher(LeafSystem):
             if pt is None:
                 self._finish(state, status, action.seq, text, key, "place failed: no depth at the box centre")
                 return
-            cmd = ArmCommand(seq=action.seq, kind="place", p_W=pt, grip_above_bottom=status.grip_above_bottom)
+            clear_z = obstacle_height(self._K, X_WC, depth, pt)
+            cmd = ArmCommand(seq=action.seq, kind="place", p_W=pt, grip_above_bottom=status.grip_above_bottom,
+                             clear_z=clear_z)
             state.get_mutable_abstract_state(self._arm).set_value(cmd)
             self._begin(state, status, _Active(seq=action.seq, kind="place", text=text))
             return

@@ -1,6 +1,7 @@
-"""Base navigation for the Fetch: nearest free goal, networkx A* on the occupancy grid graph,
-shortcut smoothing, and a time-parameterised (x, y, yaw) trajectory for the base's PD
-actuators.
+"""Base navigation for the Fetch: nearest free goal, networkx A* on the occupancy grid graph
+(paying for cells near walls, so the arm in CARRY, which reaches past the base footprint, keeps
+clear of walls and door jambs), shortcut smoothing, and a time-parameterised (x, y, yaw)
+trajectory for the base's PD actuators.
 
 The planner is plain Python (`GridPlanner`); `FetchNavigation` is the LeafSystem that runs
 it in an event when a new `NavCommand` arrives and outputs the desired base state.
@@ -41,13 +42,29 @@ class NavParams:
     driving_tilt: float = 0.45
     # Event period [s].
     period: float = 0.02
+    # Clearance from walls the planner keeps where it can [m]: the arm in CARRY reaches
+    # 0.49 m from the base axis at 1.1 - 1.45 m height (elbow, upper arm), above every piece
+    # of furniture but not the walls, while the occupancy grid is inflated by only 0.40 m
+    # (the base), so a turn in place next to a wall or a door jamb swings the elbow into it
+    # (seed 900052: the held object was knocked out of the fingers). Paths pay for cells
+    # closer to a wall face than this (wall_penalty: the extra cost per metre at a wall,
+    # falling linearly to 0 at wall_clearance), so they keep to the middle of doorways (0.55 m
+    # from each jamb), and shortcuts may not come closer to a wall than the A* cells they
+    # replace.
+    wall_clearance: float = 0.60
+    wall_penalty: float = 3.0
 
 
 class GridPlanner:
     """8-connected networkx graph over the free cells of an occupancy grid (coarsened to
-    `res`), A* with the Euclidean heuristic."""
+    `res`), A* with the Euclidean heuristic. With `wall_clearance` > 0 an edge costs up to
+    (1 + `wall_penalty`) times its length where it passes closer to a wall face than that,
+    and shortcuts keep the clearance of the path they replace (NavParams.wall_clearance)."""
 
-    def __init__(self, *, grid: OccupancyGrid, res: float = 0.05):
+    def __init__(self, *, grid: OccupancyGrid, res: float = 0.05, wall_clearance: float = 0.0,
+                 wall_penalty: float = 0.0):
+        from scipy.ndimage import distance_transform_edt
+
         self.grid = grid
         k = max(1, int(round(res / grid.res)))
         self.k, self.res = k, grid.res * k
@@ -55,6 +72,13 @@ class GridPlanner:
         free = grid.free[: nx_c * k, : ny_c * k].reshape(nx_c, k, ny_c, k).all(axis=(1, 3))
         self.free = free
         self.x0, self.y0 = grid.x0, grid.y0
+        # Distance from each occupancy-grid cell centre to the nearest wall face [m] (to the
+        # nearest wall cell's centre, less half a cell).
+        self.wall_distance = np.maximum(distance_transform_edt(~grid.walls) * grid.res - 0.5 * grid.res, 0.0)
+        self.wall_clearance = wall_clearance
+        wd = self.wall_distance[: nx_c * k, : ny_c * k].reshape(nx_c, k, ny_c, k).min(axis=(1, 3))
+        pen = (wall_penalty * np.clip(1.0 - wd / wall_clearance, 0.0, 1.0) if wall_clearance > 0
+               else np.zeros_like(wd))
         g = nx.Graph()
         I, J = (a.astype(int) for a in np.nonzero(free))
         g.add_nodes_from(zip(I.tolist(), J.tolist()))
@@ -62,9 +86,10 @@ class GridPlanner:
             I2, J2 = I + di, J + dj
             ok = (I2 >= 0) & (I2 < nx_c) & (J2 >= 0) & (J2 < ny_c)
             ok[ok] = free[I2[ok], J2[ok]]
+            cost = w * self.res * (1.0 + 0.5 * (pen[I[ok], J[ok]] + pen[I2[ok], J2[ok]]))
             g.add_weighted_edges_from(
-                (a, b, w * self.res) for a, b in zip(zip(I[ok].tolist(), J[ok].tolist()),
-                                                      zip(I2[ok].tolist(), J2[ok].tolist())))
+                (a, b, float(c)) for a, b, c in zip(zip(I[ok].tolist(), J[ok].tolist()),
+                                                     zip(I2[ok].tolist(), J2[ok].tolist()), cost.tolist()))
         self.graph = g
         # The home's navigable area: the largest connected component (a start outside the
         # graph snaps to it, never to an isolated pocket).
@@ -117,15 +142,34 @@ class GridPlanner:
         return self.shortcut(pts)
 
     def shortcut(self, pts: list[np.ndarray]) -> list[np.ndarray]:
+        """Drops waypoints while the straight segment stays in free space and (with a
+        wall clearance) no closer to a wall than the waypoints it replaces, or than
+        `wall_clearance`."""
         out = [pts[0]]
         i = 0
+        blocked = self._blocked()
+        near_wall = [self._wall_distance_at(p) for p in pts]
         while i < len(pts) - 1:
             j = len(pts) - 1
-            while j > i + 1 and not self.grid.segment_clear(pts[i], pts[j], grid=self._blocked()):
+            while j > i + 1 and not (self.grid.segment_clear(pts[i], pts[j], grid=blocked)
+                                     and self._keeps_wall_clearance(pts[i], pts[j], min(near_wall[i:j + 1]))):
                 j -= 1
             out.append(pts[j])
             i = j
         return out
+
+    def _wall_distance_at(self, p) -> float:
+        return float(self.wall_distance[self.grid.cell(p)])
+
+    def _keeps_wall_clearance(self, a, b, path_min: float) -> bool:
+        if self.wall_clearance <= 0:
+            return True
+        need = min(self.wall_clearance, path_min) - 1e-6
+        n = max(2, int(np.linalg.norm(np.subtract(b, a)) / (0.5 * self.grid.res)) + 1)
+        for t in np.linspace(0.0, 1.0, n):
+            if self._wall_distance_at(np.asarray(a) + t * (np.asarray(b) - np.asarray(a))) < need:
+                return False
+        return True
 
     def _blocked(self) -> np.ndarray:
         return ~self.grid.free

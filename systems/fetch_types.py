@@ -105,6 +105,13 @@ class ArmCommand(Immutable):
     p_W: tuple[float, float, float] = (0.0, 0.0, 0.0)
     # Place only: height of the grasp point above the object's bottom [m].
     grip_above_bottom: float = 0.0
+    # Pick only: tool yaw of the top-down grasp [rad] (the fingers close along (-sin, cos));
+    # None keeps the base's yaw.
+    yaw: float | None = None
+    # Highest obstacle beside the pick / place point on the arm's way in and out [m]: the
+    # pre-grasp / pre-place pose and the lift / retreat go high enough that the open
+    # fingertips (pick) or the held object's bottom (place) pass over it. None: nothing there.
+    clear_z: float | None = None
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -73,3 +73,41 @@ def test_tool_ik_tolerates_measured_fingers_a_hair_past_their_limit():
 def test_tool_ik_reports_points_beyond_the_arm():
     kin = FetchKinematics()
     assert kin.solve_tool_ik(np.zeros(15), (1.5, 0.0, 0.9), 0.0) is None
+
+
+def _min_wall_distance(planner, pts):
+    return min(planner._wall_distance_at(a + t * (b - a)) for a, b in zip(pts[:-1], pts[1:])
+               for t in np.linspace(0.0, 1.0, 60))
+
+
+def test_paths_keep_the_carried_arm_clear_of_walls_through_doorways():
+    # Seed 900052: tv stand -> dining table through two doorways. On the occupancy grid alone
+    # (inflated for the base, 0.40 m) the path passes 0.38 m from a door jamb and turns there;
+    # the elbow, 0.49 m from the base axis in CARRY, hit the jamb and knocked the held block out.
+    ep = make_episode(900052)
+    grid = OccupancyGrid(home=ep.home)
+    p = NavParams()
+    careful = GridPlanner(grid=grid, wall_clearance=p.wall_clearance, wall_penalty=p.wall_penalty)
+    plain = GridPlanner(grid=grid)
+    for start, target in (((3.13, 3.57), (6.21, 6.5, 0.75)), ((6.43, 6.03), (3.07, 4.1, 0.54))):
+        a = plain.plan(np.array(start), target)
+        b = careful.plan(np.array(start), target)
+        assert _min_wall_distance(plain, a) < 0.45
+        assert _min_wall_distance(careful, b) >= 0.55
+        for u, v in zip(b[:-1], b[1:]):
+            assert grid.segment_clear(u, v)
+        assert np.allclose(a[-1], b[-1])  # same goal spot
+        length = lambda pts: sum(np.linalg.norm(v - u) for u, v in zip(pts[:-1], pts[1:]))
+        assert length(b) < 1.15 * length(a)  # not a long detour
+
+
+def test_wall_clearance_keeps_every_receptacle_reachable(home):
+    ep, grid, _ = home
+    p = NavParams()
+    careful = GridPlanner(grid=grid, wall_clearance=p.wall_clearance, wall_penalty=p.wall_penalty)
+    start = np.array(ep.start_pose[:2])
+    for f in ep.home.furniture:
+        pts = careful.plan(start, (f.x, f.y, f.height))
+        assert pts is not None, f.name
+        for a, b in zip(pts[:-1], pts[1:]):
+            assert grid.segment_clear(a, b), (f.name, a, b)

@@ -119,3 +119,115 @@ def test_place_with_an_empty_gripper_reports_the_drop():
     sim.AdvanceTo(ctx.get_time() + 0.1)
     s = arm_state(st, ctx)
     assert s.seq == 2 and not s.success and "empty" in s.result
+
+
+# -- perception-driven picks (issue 6: seeds 900052 and 900073) ------------------------------
+def perceive_pick(st, ctx, body="object_0", *, yaw_from_perception=True):
+    """The dispatcher's pick path: box of the object's visible pixels in the head view
+    (as the expert draws it) + head depth -> estimate_grasp -> ArmCommand."""
+    import numpy as np
+
+    from systems.fetch_expert import label_box
+    from systems.fetch_geometry import estimate_grasp
+    from vlm.owmm_schema import pixels_to_box
+
+    cam_ctx = st.camera.GetMyContextFromRoot(ctx)
+    depth = np.array(st.camera.depth_image_32F_output_port().Eval(cam_ctx).data)[:, :, 0]
+    label = np.array(st.camera.label_image_output_port().Eval(cam_ctx).data)[:, :, 0]
+    (u1, v1, u2, v2), n = label_box(label, int(st.object_bodies[body].index()))
+    assert n > 100, "the object is not in the head view"
+    K = st.intrinsics
+    q = st.robot_q(ctx)
+    g = estimate_grasp(K, st.kinematics.X_WC(q).GetAsMatrix4(), depth, pixels_to_box(u1, v1, u2, v2, K.width, K.height),
+                       base_yaw=float(q[2]))
+    assert g is not None
+    return g, ArmCommand(seq=1, kind="pick", p_W=g.p_WG, yaw=g.yaw if yaw_from_perception else None, clear_z=g.clear_z)
+
+
+def look_at_object(st, sim, ctx, ep):
+    """A nav command to the object's own point: the base stays (it stands at the nearest free
+    spot already) and the head turns to look at it, as before every pick of the expert."""
+    o = ep.target_object
+    p = (o.x, o.y, ep.home.furniture_named(o.receptacle).height + o.height / 2)
+    st.diagram.GetInputPort("nav_command").FixValue(ctx, NavCommand(seq=1, p_W=p))
+    assert run_until(sim, st, ctx, lambda: nav_state(st, ctx).result != "", 20.0)
+    assert nav_state(st, ctx).success, nav_state(st, ctx).result
+
+
+# 0.85: 49 degrees from the base's yaw, the default grasp would close on the corners (seed
+# 900052's block was 12 degrees off); -1.3: the wrist roll runs out of range turning that way,
+# the arm takes the same grasp turned by pi (seed 900101).
+@pytest.mark.parametrize("yaw_obj", [0.85, -1.3])
+def test_pick_of_a_turned_box_closes_the_fingers_across_its_short_side(yaw_obj):
+    from dataclasses import replace
+
+    ep = single_table_episode(object_shape="box")
+    ep = replace(ep, objects=(replace(ep.objects[0], yaw=yaw_obj),))
+    st, sim, ctx = make(ep)
+    look_at_object(st, sim, ctx, ep)
+    g, cmd = perceive_pick(st, ctx)
+    assert g.top_shape == "rectangle" and abs(g.width - 0.045) < 0.006
+    st.diagram.GetInputPort("arm_command").FixValue(ctx, cmd)
+    in_lift = lambda: arm_state(st, ctx).active and arm_state(st, ctx).plan[arm_state(st, ctx).index].name == "lift"
+    assert run_until(sim, st, ctx, in_lift, ctx.get_time() + 20.0)
+    # Closed on the two long faces: the tool's closing axis is along the box's short side
+    # (its local y) and the box did not turn in the fingers.
+    X_WO = st.object_pose(ctx, "object_0")
+    q = st.robot_q(ctx)
+    c_W = st.kinematics.X_WT(q).rotation().matrix()[:, 1]
+    short_W = X_WO.rotation().matrix()[:, 1]
+    assert abs(c_W @ short_W) > math.cos(math.radians(8))
+    assert abs(math.remainder(X_WO.rotation().ToRollPitchYaw().yaw_angle() - yaw_obj, math.pi / 2)) < 0.08
+    assert min(q[13], q[14]) > 0.015  # 45 mm between the pads
+    ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).result != "", ctx.get_time() + 20.0)
+    assert ok and arm_state(st, ctx).success, arm_state(st, ctx).result
+    assert st.object_pose(ctx, "object_0").translation()[2] > 0.75 + 0.2
+
+
+def _bed_beside_sphere_episode():
+    """Seed 900073's pick in a one-room scene: a peach on a bed, 0.125 m from the 0.9 m high
+    headboard on the arm's (right) side; the robot stands in front of it."""
+    from systems.fetch_homes import Episode, Furniture, Home, PlacedObject, Room
+
+    room = Room(name="bedroom", bounds=(0.05, 0.05, 5.95, 4.95), floor_color=(0.8, 0.78, 0.7))
+    # Front (+x_F) faces -y; the headboard (+y_F end) is at x = bx + 0.985. (bx, by) put the
+    # bed on the occupancy grid so that the robot stands straight in front of the peach, as
+    # in the episode.
+    bx, by = 3.02, 3.02
+    bed = Furniture(name="bed", kind="bed", room="bedroom", x=bx, y=by, yaw=-math.pi / 2,
+                    depth=1.41, width=2.05, height=0.556, color=(0.6, 0.6, 0.8))
+    desk = Furniture(name="desk", kind="desk", room="bedroom", x=1.0, y=1.0, yaw=0.0,
+                     depth=0.6, width=1.2, height=0.75, color=(0.5, 0.35, 0.2))
+    home = Home(seed=0, rooms=(room,), furniture=(bed, desk), bounds=(-0.05, -0.05, 6.05, 5.05),
+                walls=((3.0, 0.0, 6.1, 0.1), (3.0, 5.0, 6.1, 0.1), (0.0, 2.5, 0.1, 5.1), (6.0, 2.5, 0.1, 5.1)))
+    hx = bx + 2.05 / 2 - 0.08  # the headboard's inner face
+    peach = PlacedObject(body="object_0", name="white peach", category="peach", shape="sphere", size=(0.037,),
+                         mass=0.15, rgb=(0.95, 0.95, 0.95), receptacle="bed", x=hx - 0.125, y=by - 1.41 / 2 + 0.08,
+                         yaw=-0.57)
+    return Episode(seed=0, home=home, objects=(peach,), target="object_0", start_receptacle="bed",
+                   goal_receptacle="desk", instruction="Please carry the white peach from the bed to the desk.",
+                   start_pose=(peach.x + 0.03, peach.y - 0.52, math.pi / 2 - 0.05))
+
+
+def test_pick_of_a_sphere_beside_a_headboard_swings_in_above_it_and_holds_it_at_the_equator():
+    ep = _bed_beside_sphere_episode()
+    st, sim, ctx = make(ep)
+    look_at_object(st, sim, ctx, ep)
+    g, cmd = perceive_pick(st, ctx)
+    assert g.sphere and abs(g.p_WG[2] - (0.556 + 0.037)) < 0.01
+    assert g.clear_z is not None and abs(g.clear_z - 0.9) < 0.02  # the headboard's top
+    st.diagram.GetInputPort("arm_command").FixValue(ctx, cmd)
+    ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).result != "", ctx.get_time() + 30.0)
+    s = arm_state(st, ctx)
+    assert ok and s.success, s.result
+    assert st.object_pose(ctx, "object_0").translation()[2] > 0.9  # carried over the headboard
+
+
+def test_the_approach_is_raised_over_an_obstacle_only_when_it_can_be_cleared():
+    from systems.fetch_arm import ArmParams, pre_height
+
+    p = ArmParams()
+    assert pre_height(p, 0.60, None, 0.019) == pytest.approx(0.72)  # nominal: 0.12 over the target
+    assert pre_height(p, 0.60, 0.61, 0.019) == pytest.approx(0.72)  # a low neighbour: nominal
+    assert pre_height(p, 0.60, 0.90, 0.019) == pytest.approx(0.90 + 0.08 + 0.019)  # a headboard
+    assert pre_height(p, 0.60, 1.80, 0.019) == pytest.approx(0.72)  # a wall: cannot be cleared
