@@ -316,7 +316,9 @@ class FetchStation:
         self.grid = OccupancyGrid(home=episode.home)
         nav_params = NavParams(speed=scenario.nav_speed, yaw_rate=scenario.nav_yaw_rate)
         self.planner = GridPlanner(grid=self.grid, res=nav_params.plan_res,
-                                   wall_clearance=nav_params.wall_clearance, wall_penalty=nav_params.wall_penalty)
+                                   wall_clearance=nav_params.wall_clearance, wall_penalty=nav_params.wall_penalty,
+                                   goal_wall_clearance=nav_params.goal_wall_clearance,
+                                   goal_slack=nav_params.goal_slack)
         robot_state = plant.get_state_output_port(self.fetch)
         self.navigation = builder.AddNamedSystem("navigation", FetchNavigation(
             planner=self.planner, params=nav_params, initial_pose=episode.start_pose,

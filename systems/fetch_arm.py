@@ -183,14 +183,17 @@ class FetchArm(LeafSystem):
         base = replace(s, seq=cmd.seq, kind=cmd.kind, yaw=yaws[0], result="", success=False)
         if cmd.kind == "pick":
             target = np.asarray(cmd.p_W, dtype=float)
-            # The lowest part swinging over an obstacle: the open fingertips.
+            # The lowest part swinging over an obstacle: the open fingertips on the way in,
+            # the object's bottom on the way out.
             low_below_tool = self._p.fingertip_below_tool
+            low_when_lifted = max(cmd.grip_above_bottom, self._p.fingertip_below_tool)
         elif cmd.kind == "place":
             if min(float(x[i]) for i in self._if) < self._p.empty_gap:
                 return replace(base, active=False, result="place failed: the gripper is empty (the object was dropped)")
             target = np.asarray(cmd.p_W, dtype=float) + (0, 0, cmd.grip_above_bottom + self._p.release_clearance)
-            # ... the held object's bottom.
+            # ... the held object's bottom on the way in, the fingertips on the way out.
             low_below_tool = max(cmd.grip_above_bottom, self._p.fingertip_below_tool)
+            low_when_lifted = self._p.fingertip_below_tool
         else:
             return replace(base, active=False, result=f"arm: unknown command {cmd.kind!r}")
         raised = pre_height(self._p, float(target[2]), cmd.clear_z, low_below_tool)
@@ -210,8 +213,13 @@ class FetchArm(LeafSystem):
             return replace(base, active=False,
                            result=f"{cmd.kind} failed: the point ({target[0]:.2f}, {target[1]:.2f}, {target[2]:.2f}) is out of the arm's reach")
         yaw, pre_z, q_pre = found
-        plan = (plan_pick(self._p, target, q_pre, lift_z=pre_z) if cmd.kind == "pick"
-                else plan_place(self._p, target, q_pre, lift_z=pre_z))
+        # The lift / retreat: over the obstacle with what hangs under the tool then, if the
+        # arm reaches that high; else as high as the pre-pose.
+        lift_z = max(pre_z, pre_height(self._p, float(target[2]), cmd.clear_z, low_when_lifted))
+        if lift_z > pre_z and self._kin.solve_tool_ik(q, (target[0], target[1], lift_z), yaw, q_seed8=q_pre) is None:
+            lift_z = pre_z
+        plan = (plan_pick(self._p, target, q_pre, lift_z=lift_z) if cmd.kind == "pick"
+                else plan_place(self._p, target, q_pre, lift_z=lift_z))
         s = replace(base, yaw=yaw, plan=plan, index=0, active=True)
         return self._enter(s, 0, x, t, context)
 

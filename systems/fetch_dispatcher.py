@@ -109,6 +109,10 @@ class ActionDispatcher(LeafSystem):
         state.get_mutable_abstract_state(self._status).set_value(new)
         state.get_mutable_abstract_state(self._active).set_value(_Active())
 
+    def _base_xy(self, context) -> tuple[float, float]:
+        x = np.asarray(self._robot_state.Eval(context))
+        return float(x[self._kin.q_index["base_x_joint"]]), float(x[self._kin.q_index["base_y_joint"]])
+
     def _base_yaw(self, context) -> float:
         x = np.asarray(self._robot_state.Eval(context))
         return float(x[self._kin.q_index["base_yaw_joint"]])
@@ -158,12 +162,14 @@ class ActionDispatcher(LeafSystem):
                 self._finish(state, status, action.seq, text, key, "pick failed: already holding an object")
                 return
             X_WC, depth = self._ego(context)
-            g = estimate_grasp(self._K, X_WC, depth, p.box, base_yaw=self._base_yaw(context))
+            g = estimate_grasp(self._K, X_WC, depth, p.box, base_yaw=self._base_yaw(context),
+                               robot_xy=self._base_xy(context))
             if g is None:
                 self._finish(state, status, action.seq, text, key,
                              "pick failed: nothing stands out of a surface inside the box")
                 return
-            cmd = ArmCommand(seq=action.seq, kind="pick", p_W=g.p_WG, yaw=g.yaw, clear_z=g.clear_z)
+            cmd = ArmCommand(seq=action.seq, kind="pick", p_W=g.p_WG, yaw=g.yaw, clear_z=g.clear_z,
+                             grip_above_bottom=g.p_WG[2] - g.surface_z)
             state.get_mutable_abstract_state(self._arm).set_value(cmd)
             self._begin(state, status, _Active(seq=action.seq, kind="pick", text=text,
                                                grip_above_bottom=g.p_WG[2] - g.surface_z))
@@ -177,7 +183,7 @@ class ActionDispatcher(LeafSystem):
             if pt is None:
                 self._finish(state, status, action.seq, text, key, "place failed: no depth at the box centre")
                 return
-            clear_z = obstacle_height(self._K, X_WC, depth, pt)
+            clear_z = obstacle_height(self._K, X_WC, depth, pt, robot_xy=self._base_xy(context))
             cmd = ArmCommand(seq=action.seq, kind="place", p_W=pt, grip_above_bottom=status.grip_above_bottom,
                              clear_z=clear_z)
             state.get_mutable_abstract_state(self._arm).set_value(cmd)

@@ -94,7 +94,8 @@ class GraspEstimate:
     # point is then at its fitted centre, the equator.
     sphere: bool = False
     # Highest obstacle (not the object) near the object on the robot's side of it [m]: the open
-    # fingertips must stay above it while the arm swings in and out (None: nothing there).
+    # fingertips on the way in, the object's bottom on the way out, must pass above it
+    # (None: nothing there).
     clear_z: float | None = None
 
 
@@ -206,19 +207,23 @@ def surroundings(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, p_W, *, rad
     return pts[(r >= core) & (r <= radius)]
 
 
-def obstacle_height(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, p_W, *, radius: float = 0.22,
+def obstacle_height(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, p_W, *, radius: float = 0.40,
                     core: float = 0.0, behind: float = 0.05, above: float = 0.01,
-                    min_points: int = 5) -> float | None:
-    """Height of the highest thing standing within `radius` of p_W (horizontally) on the
-    camera's side of it (points more than `behind` past p_W, seen from the camera, are left
-    out: the arm never goes there), outside the `core` radius (the object itself), and more
-    than `above` over p_W's height; the `min_points`-th highest such point [m], or None."""
+                    min_points: int = 5, robot_xy=None, robot_radius: float = 0.50) -> float | None:
+    """Height of the highest thing standing within `radius` of p_W (horizontally): the region
+    the arm swings through between the robot's carry posture and p_W. Left out: points more
+    than `behind` past p_W seen from the camera (the arm never goes there), within the `core`
+    radius (the object itself), within `robot_radius` of the robot's base axis `robot_xy`
+    (the robot's own arm, and the held object, in the view), and not more than `above` over
+    p_W's height. The `min_points`-th highest such point [m], or None."""
     pts = surroundings(K, X_WC, depth, p_W, radius=radius, core=core)
     p = np.asarray(p_W, dtype=float)
     view = p[:2] - X_WC[:2, 3]
     n = float(np.linalg.norm(view))
     if n > 1e-6 and len(pts):
         pts = pts[(pts[:, :2] - p[:2]) @ (view / n) <= behind]
+    if robot_xy is not None and len(pts):
+        pts = pts[np.linalg.norm(pts[:, :2] - np.asarray(robot_xy, dtype=float)[:2], axis=1) > robot_radius]
     z = pts[:, 2][pts[:, 2] > p[2] + above] if len(pts) else np.zeros(0)
     if len(z) < min_points:
         return None
@@ -227,7 +232,7 @@ def obstacle_height(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, p_W, *, 
 
 def estimate_grasp(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, box, *,
                    neighbourhood: float = 0.15, grasp_depth: float = 0.035,
-                   min_clearance: float = 0.025, base_yaw: float | None = None,
+                   min_clearance: float = 0.025, base_yaw: float | None = None, robot_xy=None,
                    rectangle_fill: float = 0.9, square_ratio: float = 1.15,
                    max_width: float = 0.085, yaw_clearance: float = 0.03) -> GraspEstimate | None:
     """Box + depth -> a top-down grasp (point, yaw, obstacle height).
@@ -245,7 +250,7 @@ def estimate_grasp(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, box, *,
     `yaw_clearance` from the obstacles beside the object wins. The grasp height is
     `grasp_depth` below the top, the equator for a sphere, and at least `min_clearance`
     above the surface. `clear_z` is the highest obstacle around the object on the robot's
-    side (obstacle_height).
+    side (obstacle_height; `robot_xy`, the base position, leaves the robot's own arm out).
     """
     centre = box_centre_point(K, X_WC, depth, box)
     if centre is None:
@@ -320,7 +325,7 @@ def estimate_grasp(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, box, *,
         yaw_out = None  # no preference: the arm keeps its own yaw
     else:
         yaw_out = float(yaw)
-    clear = obstacle_height(K, X_WC, depth, (xy[0], xy[1], surface), core=core)
+    clear = obstacle_height(K, X_WC, depth, (xy[0], xy[1], surface), core=core, robot_xy=robot_xy)
     return GraspEstimate(p_WG=(float(xy[0]), float(xy[1]), gz), surface_z=surface, top_z=top,
                          yaw=yaw_out, top_shape=shape, width=float(width), sphere=bool(sphere),
                          clear_z=clear)

@@ -53,16 +53,26 @@ class NavParams:
     # replace.
     wall_clearance: float = 0.60
     wall_penalty: float = 3.0
+    # The goal spot: where the base turns to face the target. One closer to a wall face than
+    # goal_wall_clearance (the arm's 0.49 m reach and some tracking error) is replaced by the
+    # nearest spot clear of the walls at most goal_slack farther from the target, if any
+    # (seed 900160: the final turn beside a door jamb pinned the arm against the wall and the
+    # held bottle was pushed out of the fingers). The slack keeps the target within the
+    # expert's and the arm's reach (0.8 m).
+    goal_wall_clearance: float = 0.52
+    goal_slack: float = 0.10
 
 
 class GridPlanner:
     """8-connected networkx graph over the free cells of an occupancy grid (coarsened to
     `res`), A* with the Euclidean heuristic. With `wall_clearance` > 0 an edge costs up to
     (1 + `wall_penalty`) times its length where it passes closer to a wall face than that,
-    and shortcuts keep the clearance of the path they replace (NavParams.wall_clearance)."""
+    and shortcuts keep the clearance of the path they replace (NavParams.wall_clearance).
+    With `goal_wall_clearance` > 0 a goal spot closer to a wall than that gives way to one
+    clear of the walls at most `goal_slack` farther from the target."""
 
     def __init__(self, *, grid: OccupancyGrid, res: float = 0.05, wall_clearance: float = 0.0,
-                 wall_penalty: float = 0.0):
+                 wall_penalty: float = 0.0, goal_wall_clearance: float = 0.0, goal_slack: float = 0.0):
         from scipy.ndimage import distance_transform_edt
 
         self.grid = grid
@@ -76,6 +86,7 @@ class GridPlanner:
         # nearest wall cell's centre, less half a cell).
         self.wall_distance = np.maximum(distance_transform_edt(~grid.walls) * grid.res - 0.5 * grid.res, 0.0)
         self.wall_clearance = wall_clearance
+        self.goal_wall_clearance, self.goal_slack = goal_wall_clearance, goal_slack
         wd = self.wall_distance[: nx_c * k, : ny_c * k].reshape(nx_c, k, ny_c, k).min(axis=(1, 3))
         pen = (wall_penalty * np.clip(1.0 - wd / wall_clearance, 0.0, 1.0) if wall_clearance > 0
                else np.zeros_like(wd))
@@ -112,17 +123,32 @@ class GridPlanner:
 
     def goal_for(self, start: tuple[int, int], p_target, max_distance: float) -> tuple[int, int] | None:
         """The reachable free node nearest to the target, seen from the target without
-        crossing a wall (so not the other side of a wall)."""
+        crossing a wall (so not the other side of a wall); with a goal wall clearance, one
+        clear of the walls at most `goal_slack` farther instead of one close to a wall."""
         reachable = nx.node_connected_component(self.graph, start)
         nodes = np.array(list(reachable))
         centres = np.stack([self.x0 + (nodes[:, 0] + 0.5) * self.res, self.y0 + (nodes[:, 1] + 0.5) * self.res], 1)
         d = np.linalg.norm(centres - np.asarray(p_target[:2]), axis=1)
-        for k in np.argsort(d):
+        order = np.argsort(d)
+        first = None
+        for k in order:
             if d[k] > max_distance:
                 break
             if self.grid.segment_clear(centres[k], p_target[:2], grid=self.grid.walls):
-                return tuple(int(v) for v in nodes[k])
-        return None
+                first = k
+                break
+        if first is None:
+            return None
+        if self.goal_wall_clearance > 0 and self._wall_distance_at(centres[first]) < self.goal_wall_clearance:
+            # The base turns in place at the goal: the arm would swing into the wall. A spot
+            # at most `goal_slack` farther from the target, clear of the walls, if there is one.
+            for k in order:
+                if d[k] > min(d[first] + self.goal_slack, max_distance):
+                    break
+                if (self._wall_distance_at(centres[k]) >= self.goal_wall_clearance
+                        and self.grid.segment_clear(centres[k], p_target[:2], grid=self.grid.walls)):
+                    return tuple(int(v) for v in nodes[k])
+        return tuple(int(v) for v in nodes[first])
 
     def plan(self, p_start, p_target, *, max_goal_distance: float = 2.5) -> list[np.ndarray] | None:
         """Waypoints from p_start to the free point nearest p_target (first = p_start)."""

@@ -103,14 +103,15 @@ class ArmCommand(Immutable):
     kind: str = ""
     # Grasp point (pick) or surface point under the release (place), in W [m].
     p_W: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    # Place only: height of the grasp point above the object's bottom [m].
+    # Height of the grasp point above the object's bottom [m] (pick: estimated from the
+    # depth; place: from the pick). The held object hangs this far under the tool.
     grip_above_bottom: float = 0.0
     # Pick only: tool yaw of the top-down grasp [rad] (the fingers close along (-sin, cos));
     # None keeps the base's yaw.
     yaw: float | None = None
     # Highest obstacle beside the pick / place point on the arm's way in and out [m]: the
     # pre-grasp / pre-place pose and the lift / retreat go high enough that the open
-    # fingertips (pick) or the held object's bottom (place) pass over it. None: nothing there.
+    # fingertips or the held object's bottom pass over it. None: nothing there.
     clear_z: float | None = None
 
 

@@ -188,3 +188,23 @@ def test_obstacles_behind_the_object_do_not_raise_the_clearance_height():
     K, X, depth = render_scene([(Cylinder(0.04, 0.10), RigidTransform([x, y, TABLE_TOP + 0.05])), wall], width=640, height=480)
     g = estimate_grasp(K, X, depth, box_around(K, X, (x, y), 0.045, 0.10), base_yaw=0.0)
     assert g is not None and g.clear_z is None
+
+
+def test_the_swing_region_reaches_a_headboard_end_but_leaves_the_robots_own_arm_out():
+    # Seed 900160: a bottle on a bed 0.34 m from the end of the 0.9 m headboard, on the side
+    # the arm swings back to its carry posture. The robot's own arm in the view (here a box
+    # near the robot's base axis) is not an obstacle.
+    from systems.fetch_geometry import obstacle_height
+    x, y = 0.85, 0.0
+    headboard = (Box(0.08, 0.5, 0.9 - TABLE_TOP), RigidTransform([x - 0.2, y - 0.30 - 0.25, (0.9 + TABLE_TOP) / 2]))
+    robot_xy = (0.25, 0.0)  # the base axis 0.6 m from the bottle, 0.53 m from the headboard's end
+    arm = (Box(0.08, 0.08, 0.2), RigidTransform([robot_xy[0] + 0.30, robot_xy[1] - 0.15, 1.0]))
+    K, X, depth = render_scene([(Cylinder(0.034, 0.19), RigidTransform([x, y, TABLE_TOP + 0.095])), headboard, arm],
+                               width=640, height=480)
+    z = obstacle_height(K, X, depth, (x, y, TABLE_TOP), core=0.05, robot_xy=robot_xy)
+    assert z is not None and abs(z - 0.9) < 0.01
+    # The arm alone would count without the robot's position.
+    K, X, depth = render_scene([(Cylinder(0.034, 0.19), RigidTransform([x, y, TABLE_TOP + 0.095])), arm],
+                               width=640, height=480)
+    assert obstacle_height(K, X, depth, (x, y, TABLE_TOP), core=0.05, robot_xy=robot_xy) is None
+    assert obstacle_height(K, X, depth, (x, y, TABLE_TOP), core=0.05) is not None

@@ -111,3 +111,25 @@ def test_wall_clearance_keeps_every_receptacle_reachable(home):
         assert pts is not None, f.name
         for a, b in zip(pts[:-1], pts[1:]):
             assert grid.segment_clear(a, b), (f.name, a, b)
+
+
+def test_the_goal_spot_keeps_the_arm_clear_of_a_door_jamb():
+    # Seed 900160: the free spot nearest the desk's place spot is 0.40 m from a jamb; the
+    # final turn there pinned the arm against the wall and the bottle was pushed out. An
+    # equally near spot 0.6 m from the walls exists.
+    from systems.fetch_homes import choose_place_spot
+
+    ep = make_episode(900160)
+    grid = OccupancyGrid(home=ep.home)
+    p = NavParams()
+    spot = choose_place_spot(ep, grid)
+    plain = GridPlanner(grid=grid)
+    careful = GridPlanner(grid=grid, wall_clearance=p.wall_clearance, wall_penalty=p.wall_penalty,
+                          goal_wall_clearance=p.goal_wall_clearance, goal_slack=p.goal_slack)
+    a = plain.plan(np.array((0.57, 2.07)), spot)[-1]
+    b = careful.plan(np.array((0.57, 2.07)), spot)[-1]
+    assert careful._wall_distance_at(a) < 0.45
+    assert careful._wall_distance_at(b) >= p.goal_wall_clearance
+    d = lambda g: float(np.linalg.norm(g - np.asarray(spot[:2])))
+    assert d(b) <= d(a) + p.goal_slack + 1e-9
+    assert grid.segment_clear(b, spot[:2], grid=grid.walls)

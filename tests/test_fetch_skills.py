@@ -139,9 +139,10 @@ def perceive_pick(st, ctx, body="object_0", *, yaw_from_perception=True):
     K = st.intrinsics
     q = st.robot_q(ctx)
     g = estimate_grasp(K, st.kinematics.X_WC(q).GetAsMatrix4(), depth, pixels_to_box(u1, v1, u2, v2, K.width, K.height),
-                       base_yaw=float(q[2]))
+                       base_yaw=float(q[2]), robot_xy=(float(q[0]), float(q[1])))
     assert g is not None
-    return g, ArmCommand(seq=1, kind="pick", p_W=g.p_WG, yaw=g.yaw if yaw_from_perception else None, clear_z=g.clear_z)
+    return g, ArmCommand(seq=1, kind="pick", p_W=g.p_WG, yaw=g.yaw if yaw_from_perception else None, clear_z=g.clear_z,
+                         grip_above_bottom=g.p_WG[2] - g.surface_z)
 
 
 def look_at_object(st, sim, ctx, ep):
