@@ -17,10 +17,11 @@ from common.errors import UserError
 
 # Modules contributing sub-commands, in the order they appear in --help.
 COMMAND_MODULES = [
-    "diagrams.g1_cli",
+    "diagrams.cli",
+    "diagrams.g1.cli",
     "rag.cli",
     "vlm.cli",
-    "diagrams.fetch_cli",
+    "diagrams.fetch.cli",
 ]
 
 

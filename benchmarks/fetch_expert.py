@@ -18,14 +18,13 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+from common.paths import REPO as ROOT
 
 
 def run_one(seed: int, scenario_path: str) -> dict:
-    from diagrams.fetch_home import load_scenario, run_episode
-    from systems.fetch_homes import make_episode
+    from diagrams.fetch.run import run_episode
+    from scenarios.fetch.homes import make_episode
+    from scenarios.fetch.schema import load_scenario
 
     scenario = load_scenario(scenario_path)
     scenario.seed = seed
@@ -84,7 +83,7 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes (the machine is shared: keep 1-2)")
     args = ap.parse_args(argv)
 
-    from systems.fetch_homes import split_seeds
+    from scenarios.fetch.homes import split_seeds
 
     seeds = args.seeds if args.seeds else split_seeds(args.split, args.episodes, offset=args.offset)
     out = Path(args.out)

@@ -18,12 +18,10 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from diagrams.g1_outcomes import active_arms  # noqa: E402
-from diagrams.g1_run import run_instance  # noqa: E402
-from diagrams.g1_scenario import load_scenario, sample_instance  # noqa: E402
-from diagrams.g1_tabletop import ParameterSource  # noqa: E402
+from diagrams.g1.run import run_instance
+from diagrams.g1.station import ParameterSource
+from scenarios.g1.outcomes import active_arms
+from scenarios.g1.schema import load_scenario, sample_instance
 
 # The paper's six representative rows (Kz [its N/m scale], Dz [its N s/m scale]); its
 # abstract summarises the z tracking errors as "typically within 1-3.5 cm".

@@ -20,11 +20,10 @@ import statistics
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from diagrams.g1_run import run_instance  # noqa: E402
-from diagrams.g1_scenario import list_scenarios, load_scenario, sample_instance  # noqa: E402
-from diagrams.g1_tabletop import ParameterSource, load_station_config  # noqa: E402
+from diagrams.g1.run import run_instance
+from diagrams.g1.station import ParameterSource
+from models.g1.config import load_station_config
+from scenarios.g1.schema import list_scenarios, load_scenario, sample_instance
 
 
 def main() -> int:

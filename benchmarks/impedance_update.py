@@ -13,24 +13,20 @@ test arm. Prints median and p99 in microseconds.
 from __future__ import annotations
 
 import argparse
-import pathlib
 import sys
 import time
 
 import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.tree import PdControllerGains
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-
-from pydrake.math import RigidTransform  # noqa: E402
-from pydrake.multibody.parsing import Parser  # noqa: E402
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig  # noqa: E402
-from pydrake.multibody.tree import PdControllerGains  # noqa: E402
-from pydrake.systems.analysis import Simulator  # noqa: E402
-from pydrake.systems.framework import DiagramBuilder  # noqa: E402
-
-from systems.force_estimator import ExternalForceEstimator  # noqa: E402
-from systems.impedance import PERIOD_S, CartesianImpedance  # noqa: E402
-from systems.types import ArmParameters, ControlParameters  # noqa: E402
+from common.types import ArmParameters, ControlParameters
+from systems.g1.force_estimator import ExternalForceEstimator
+from systems.g1.impedance import PERIOD_S, CartesianImpedance
 
 PLANT_STEP_S = 0.002
 

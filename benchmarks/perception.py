@@ -6,7 +6,7 @@ right (sequential yes/no questions) AND the retrieved impedance entry is right A
 retrieved gripper entry is right: 13 of 14 = 93 %, the one failure a partially occluded
 object. Here, with the same criterion:
 
-  clean     --n-clean images, seeds 3_000_000 + i (vlm/seeds.py test range, never trained
+  clean     --n-clean images, seeds 3_000_000 + i (vlm/g1/seeds.py test range, never trained
             on), scene = seed mod 10 (the nine scenes and `none`), the scenarios' own
             randomization (viewpoint, object placement, arm pose; --spread 1), 5 light
             presets, 0-3 distractors, no occluder;
@@ -35,12 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
-
-from common.errors import UserError  # noqa: E402
-from vlm.seeds import check_range  # noqa: E402
+from common.errors import UserError
+from vlm.g1.seeds import check_range
 
 log = logging.getLogger("perception")
 CLEAN_SEED = 3_000_000
@@ -51,8 +47,8 @@ PAPER = {"correct": 13, "cases": 14, "accuracy": 13 / 14}
 def render_sets(n_clean: int, n_occluded: int, spread: float, progress: bool):
     from tqdm import tqdm
 
-    from vlm.dataset import VISIBLE_RANGE, record_of, sample_scene, scene_of
-    from vlm.render import SceneRenderer
+    from vlm.g1.dataset import VISIBLE_RANGE, record_of, sample_scene, scene_of
+    from vlm.g1.render import SceneRenderer
 
     check_range(CLEAN_SEED, n_clean, "test", what="clean set")
     renderer = SceneRenderer()
@@ -232,7 +228,7 @@ def main(argv=None) -> int:
     for kind in ("clean", "occluded", "none"):
         s = result[kind]
         print(f"| {kind} | {s['n']} | {s['strict_correct']} | {100 * s['strict_accuracy']:.1f} % |")
-    print(f"| paper (Molmo-7B-O, real G1) | 14 | 13 | 92.9 % |")
+    print("| paper (Molmo-7B-O, real G1) | 14 | 13 | 92.9 % |")
     print(f"latency per image: classification p50 {lc['p50']:.1f} ms / p99 {lc['p99']:.1f} ms; "
           f"with retrieval p50 {la['p50']:.1f} ms / p99 {la['p99']:.1f} ms")
     print(f"wrote {out} and {conf}")

@@ -29,12 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from rag.calibration import CALIBRATION_SPLIT, TEST_SPLIT, load_paraphrases  # noqa: E402
-from rag.index import IndexConfig, VectorIndex  # noqa: E402
-from rag.retrieval import MODES, Retriever  # noqa: E402
-from rag.schema import load_gripper, load_impedance  # noqa: E402
+from rag.abstention import MODES
+from rag.calibration import CALIBRATION_SPLIT, TEST_SPLIT, load_paraphrases
+from rag.index import IndexConfig, VectorIndex
+from rag.retrieval import Retriever
+from rag.schema import load_gripper, load_impedance
 
 SEED = 20260121
 # Scale test: entries, clusters, per-entry spread around its centre, query noise, queries.

@@ -3,7 +3,7 @@
 controller reject the same things.
 
 K and D are in the databases' scale (the HumanoidVLM paper's units; see
-systems/impedance.py for the one documented mapping to SI).
+systems/g1/impedance.py for the one documented mapping to SI).
 """
 from __future__ import annotations
 

@@ -23,7 +23,6 @@ from; `load_thresholds` warns when the databases' indexed text or the split chan
 from __future__ import annotations
 
 import argparse
-import hashlib
 import itertools
 import json
 import logging
@@ -35,11 +34,11 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import UserError
-from rag.schema import REPO_ROOT, Database
+from rag.abstention import CALIBRATION_SPLIT, MODES, NO_ABSTENTION, fingerprints
+from rag.schema import REPO_ROOT
 
 log = logging.getLogger(__name__)
 
-CALIBRATION_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_paraphrases_calib.jsonl"
 TEST_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_paraphrases_test.jsonl"
 THRESHOLDS_MODULE = Path(__file__).resolve().parent / "thresholds.py"
 # Upper bound on the conservative rate of accepted-but-wrong answers on the calibration split.
@@ -99,8 +98,6 @@ class Observation:
 
 
 def observe(retriever, rows: list[Paraphrase], *, mode: str) -> list[Observation]:
-    from rag.retrieval import NO_ABSTENTION
-
     out = []
     for row in rows:
         r = retriever.retrieve(row.text, mode=mode, thresholds=NO_ABSTENTION)
@@ -157,20 +154,7 @@ def calibrate(obs: list[Observation], *, target: float = TARGET_WRONG_RATE) -> d
     }
 
 
-def fingerprints(*, impedance: Database, gripper: Database, split: Path = CALIBRATION_SPLIT) -> dict:
-    from rag.embedder import MODEL_NAME
-
-    return {
-        "impedance_text": impedance.text_fingerprint(),
-        "gripper_text": gripper.text_fingerprint(),
-        "calibration_split": hashlib.sha256(Path(split).read_bytes()).hexdigest(),
-        "model": MODEL_NAME,
-    }
-
-
 def run(*, retriever, split: Path = CALIBRATION_SPLIT) -> dict:
-    from rag.retrieval import MODES
-
     rows = load_paraphrases(split)
     result = {"method": "grid over midpoints, max coverage s.t. (wrong+1)/(accepted+1) <= target; see rag/calibration.py",
               "fingerprints": fingerprints(impedance=retriever.impedance_db, gripper=retriever.gripper_db, split=split),
@@ -178,32 +162,6 @@ def run(*, retriever, split: Path = CALIBRATION_SPLIT) -> dict:
     for mode in MODES:
         result["modes"][mode] = calibrate(observe(retriever, rows, mode=mode))
     return result
-
-
-def load_thresholds(*, impedance: Database, gripper: Database) -> dict:
-    """The stored thresholds, {mode: Thresholds}; logs a warning if they were computed from
-    other database text or another calibration split (run `python -m rag.calibration --write`)."""
-    from rag.retrieval import MODES, NO_ABSTENTION, Thresholds
-
-    try:
-        from rag.thresholds import CALIBRATION
-    except ImportError:
-        log.warning("rag/thresholds.py missing: retrieval will not abstain; run `python -m rag.calibration --write`")
-        return {m: NO_ABSTENTION for m in MODES}
-    stored = CALIBRATION["fingerprints"]
-    try:
-        current = fingerprints(impedance=impedance, gripper=gripper)
-    except OSError:  # calibration split not shipped: nothing to compare with
-        current = {}
-    changed = sorted(k for k, v in current.items() if stored.get(k) != v)
-    if changed:
-        log.warning("abstention thresholds were calibrated for other %s; run `python -m rag.calibration --write`",
-                    ", ".join(changed))
-    return {
-        m: Thresholds(impedance_min_score=t["impedance_min_score"], impedance_min_margin=t["impedance_min_margin"],
-                      gripper_min_margin=t["gripper_min_margin"])
-        for m, t in CALIBRATION["modes"].items()
-    }
 
 
 def write_module(result: dict, path: Path = THRESHOLDS_MODULE) -> None:
@@ -218,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--write", action="store_true", help=f"write {THRESHOLDS_MODULE.name}")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    from rag.retrieval import NO_ABSTENTION, Retriever
+    from rag.retrieval import Retriever
     from rag.schema import load_gripper, load_impedance
 
     retriever = Retriever(impedance=load_impedance(), gripper=load_gripper(), thresholds=NO_ABSTENTION)

@@ -61,8 +61,9 @@ def result_json(retriever, result) -> dict:
 
 def handle(args) -> int:
     # Imports here: `app.py --help` must not load torch.
+    from rag.abstention import MODES
     from rag.index import IndexConfig
-    from rag.retrieval import MODES, Retriever, clean_query, default_retriever
+    from rag.retrieval import Retriever, clean_query, default_retriever
     from rag.schema import GRIPPER_PATH, IMPEDANCE_PATH, load_gripper, load_impedance
 
     assert set(MODE_CHOICES.values()) == set(MODES)

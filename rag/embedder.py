@@ -20,7 +20,6 @@ from common.errors import UserError
 log = logging.getLogger(__name__)
 
 MODEL_NAME = "all-MiniLM-L6-v2"
-EMBEDDING_DIM = 384
 # Longest query accepted, in characters. The model reads at most 256 word pieces
 # (sentence_bert_config.json), roughly 1,000 characters of English; anything far longer is
 # not a task label, so it is refused instead of silently truncated.

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import faiss
 import numpy as np
 
 import rag.embedder  # noqa: F401  (quiets the faiss.loader INFO lines before faiss loads)
-import faiss
 from common.errors import UserError
 
 INDEX_KINDS = ("flat", "hnsw", "ivf")

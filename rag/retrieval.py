@@ -22,16 +22,22 @@ import numpy as np
 
 from common.envelope import GRIPPER_OPEN
 from common.errors import UserError
+from common.types import ARMS, ArmParameters, ControlParameters
+from rag.abstention import MODES, Thresholds, load_thresholds
 from rag.embedder import MAX_QUERY_CHARS, Embedder
 from rag.index import IndexConfig, VectorIndex
 from rag.schema import (
-    Database, FallbackGains, GripperEntry, ImpedanceEntry, load_gripper, load_impedance, most_compliant,
+    Database,
+    FallbackGains,
+    GripperEntry,
+    ImpedanceEntry,
+    load_gripper,
+    load_impedance,
+    most_compliant,
 )
-from systems.types import ARMS, ArmParameters, ControlParameters
 
 log = logging.getLogger(__name__)
 
-MODES = ("two_stage", "one_stage")
 # Hits kept per stage in a result (for logs and the benchmark); 2 are needed for the margin.
 TOP_K = 3
 
@@ -53,30 +59,6 @@ def clean_query(text) -> str:
     return q
 
 
-@dataclass(frozen=True, kw_only=True)
-class Thresholds:
-    """Accept a result only if each stage's top-1 cosine and top-1/top-2 margin reach these.
-    The defaults accept everything (no abstention)."""
-
-    # Stage 1: top-1 cosine (rejects out-of-scope labels) and top-1/top-2 margin (ambiguity).
-    impedance_min_score: float = -1.0
-    impedance_min_margin: float = 0.0
-    # Stage 2: top-1/top-2 margin of the gripper search.
-    gripper_min_margin: float = 0.0
-
-    def reasons(self, impedance: "StageResult", gripper: "StageResult") -> list[str]:
-        """Why the result should abstain; empty when it is accepted."""
-        out = []
-        if impedance.score < self.impedance_min_score:
-            out.append(f"impedance score {impedance.score:.3f} < {self.impedance_min_score:.3f}")
-        if impedance.margin < self.impedance_min_margin:
-            out.append(f"impedance margin {impedance.margin:.3f} < {self.impedance_min_margin:.3f}")
-        if gripper.margin < self.gripper_min_margin:
-            out.append(f"gripper margin {gripper.margin:.3f} < {self.gripper_min_margin:.3f}")
-        return out
-
-
-NO_ABSTENTION = Thresholds()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -159,7 +141,6 @@ class Retriever:
         self.index_config = index_config
         self.fallback_gains: FallbackGains = most_compliant(impedance)
         if thresholds is None:
-            from rag.calibration import load_thresholds
             thresholds = load_thresholds(impedance=impedance, gripper=gripper)
         elif isinstance(thresholds, Thresholds):
             thresholds = {m: thresholds for m in MODES}

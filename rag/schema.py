@@ -20,9 +20,10 @@ from typing import Any, Mapping
 
 from common.envelope import D_MAX, K_MAX, check_gain_vector, check_gripper_angle
 from common.errors import UserError
-from systems.types import ARMS
+from common.paths import REPO
+from common.types import ARMS
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = REPO
 DATABASE_DIR = REPO_ROOT / "databases"
 IMPEDANCE_PATH = DATABASE_DIR / "impedance.json"
 GRIPPER_PATH = DATABASE_DIR / "gripper.json"
@@ -60,7 +61,7 @@ class ImpedanceEntry:
     label: str
     # Rich text: what is held, how, what the motion is. Stage 2 queries with label + this.
     description: str
-    # Gains of the arms the task uses (one or both of systems.types.ARMS).
+    # Gains of the arms the task uses (one or both of common.types.ARMS).
     arms: Mapping[str, ArmGains]
     # Where the numbers come from ("source" is required, the rest free-form).
     provenance: Mapping[str, Any]

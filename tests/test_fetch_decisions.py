@@ -8,9 +8,10 @@ import math
 
 import numpy as np
 
-from diagrams.fetch_home import FetchScenario, run_episode
-from systems.fetch_agent import ReplayPolicy
-from systems.fetch_homes import make_episode, single_table_episode
+from diagrams.fetch.run import run_episode
+from scenarios.fetch.homes import make_episode, single_table_episode
+from scenarios.fetch.schema import FetchScenario
+from skills.fetch.policies import ReplayPolicy
 
 
 def reply(action, info):
@@ -52,8 +53,8 @@ def test_place_without_holding_anything_fails_cleanly():
 
 
 def test_pose_graph_has_two_receptacle_frames_and_six_random_ones_two_metres_away():
-    from diagrams.fetch_home import FetchStation, add_decision_layer
-    from systems.fetch_pose_graph import render_pose_graph, sample_frame_specs
+    from diagrams.fetch.station import FetchStation, add_decision_layer
+    from skills.fetch.pose_graph import render_pose_graph, sample_frame_specs
 
     ep = make_episode(900010)
     st = FetchStation(episode=ep, scenario=small_scenario(),
@@ -81,10 +82,10 @@ def test_pose_graph_has_two_receptacle_frames_and_six_random_ones_two_metres_awa
 def test_nav_box_after_search_scene_frame_refers_to_that_frame():
     # In the minimal scene frame k shows the table; a box at the table's pixels in frame k
     # must send the robot to the table (not to wherever that box falls in the head view).
-    from diagrams.fetch_home import FetchStation, add_decision_layer
-    from systems.fetch_expert import label_box
-    from systems.fetch_pose_graph import render_pose_graph, sample_frame_specs
-    from vlm.owmm_schema import pixels_to_box
+    from diagrams.fetch.station import FetchStation, add_decision_layer
+    from skills.fetch.expert import label_box
+    from skills.fetch.pose_graph import render_pose_graph, sample_frame_specs
+    from vlm.fetch.owmm_schema import pixels_to_box
 
     ep = single_table_episode(start_pose=(1.0, 1.0, math.pi))  # facing away from the table
     sc = small_scenario(max_steps=2)

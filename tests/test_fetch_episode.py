@@ -7,8 +7,8 @@ import json
 import pytest
 
 from common.errors import UserError
-from diagrams.fetch_cli import list_scenarios, run_fetch, scenario_path
-from diagrams.fetch_home import load_scenario
+from diagrams.fetch.cli import run_fetch
+from scenarios.fetch.schema import list_scenarios, load_scenario, scenario_path
 
 
 def test_list_scenarios_names_the_fetch_yaml_files():
@@ -51,8 +51,8 @@ def test_expert_solves_the_quick_scenario_and_writes_the_run_directory(tmp_path)
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [900000, 900002])
 def test_expert_solves_full_test_episodes(seed):
-    from diagrams.fetch_home import run_episode
-    from systems.fetch_homes import make_episode
+    from diagrams.fetch.run import run_episode
+    from scenarios.fetch.homes import make_episode
 
     sc = load_scenario(scenario_path("pick_place"))
     s = run_episode(episode=make_episode(seed), scenario=sc)
@@ -76,8 +76,8 @@ class _CrashingPolicy:
 
 
 def test_a_run_that_fails_part_way_still_writes_summary_and_recording(tmp_path):
-    from diagrams.fetch_home import run_episode
-    from systems.fetch_homes import single_table_episode
+    from diagrams.fetch.run import run_episode
+    from scenarios.fetch.homes import single_table_episode
 
     sc = load_scenario(scenario_path("quick"))
     sc.camera.width, sc.camera.height = 64, 48

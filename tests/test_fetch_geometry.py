@@ -6,15 +6,25 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.geometry import (ClippingRange, ColorRenderCamera, DepthRange, DepthRenderCamera, MakeRenderEngineVtk,
-                              RenderCameraCore, RenderEngineVtkParams, Box, Cylinder, Sphere)
+from pydrake.geometry import (
+    Box,
+    ClippingRange,
+    ColorRenderCamera,
+    Cylinder,
+    DepthRange,
+    DepthRenderCamera,
+    MakeRenderEngineVtk,
+    RenderCameraCore,
+    RenderEngineVtkParams,
+    Sphere,
+)
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
-from systems.fetch_geometry import Intrinsics, backproject, estimate_grasp, project
-from vlm.owmm_schema import pixels_to_box
+from skills.fetch.geometry import Intrinsics, backproject, estimate_grasp, project
+from vlm.fetch.owmm_schema import pixels_to_box
 
 W, H, FOV = 320, 240, math.radians(50)
 X_WC = RigidTransform(RollPitchYaw(-math.pi / 2 - 0.8, 0, -math.pi / 2), [0.0, 0.0, 1.4])
@@ -127,7 +137,7 @@ def closing_direction(yaw):
                                        ((0.060, 0.045, 0.180), 1.0),     # a cereal box
                                        ((0.065, 0.040, 0.055), -0.4)])   # a sponge
 def test_grasp_yaw_closes_the_fingers_across_a_turned_box(size, yaw):
-    from systems.fetch_geometry import estimate_grasp
+    from skills.fetch.geometry import estimate_grasp
     x, y = 0.85, 0.02
     K, X, depth = render_scene([(Box(*size), RigidTransform(RollPitchYaw(0, 0, yaw), [x, y, TABLE_TOP + size[2] / 2]))],
                                width=640, height=480)
@@ -148,7 +158,7 @@ def test_grasp_yaw_closes_the_fingers_across_a_turned_box(size, yaw):
 
 
 def test_round_objects_keep_the_arms_yaw_and_a_sphere_is_grasped_at_its_equator():
-    from systems.fetch_geometry import estimate_grasp
+    from skills.fetch.geometry import estimate_grasp
     K, X, depth = render_scene([(Cylinder(0.04, 0.10), RigidTransform([0.85, -0.15, TABLE_TOP + 0.05])),
                                 (Sphere(0.037), RigidTransform([0.85, 0.15, TABLE_TOP + 0.037]))], width=640, height=480)
     cyl = estimate_grasp(K, X, depth, box_around(K, X, (0.85, -0.15), 0.045, 0.10), base_yaw=0.0)
@@ -161,7 +171,7 @@ def test_round_objects_keep_the_arms_yaw_and_a_sphere_is_grasped_at_its_equator(
 
 def test_a_tall_board_beside_a_sphere_sets_the_clearance_height_and_turns_the_fingers_away():
     # Seed 900073: a peach on a bed 0.125 m from the 0.9 m headboard, on the arm's side.
-    from systems.fetch_geometry import estimate_grasp, gripper_clearance
+    from skills.fetch.geometry import estimate_grasp, gripper_clearance
     board_top = 0.90
     x, y = 0.85, 0.0
     board = (Box(0.5, 0.08, board_top - TABLE_TOP), RigidTransform([x + 0.05, y - 0.125 - 0.04, (board_top + TABLE_TOP) / 2]))
@@ -182,7 +192,7 @@ def test_a_tall_board_beside_a_sphere_sets_the_clearance_height_and_turns_the_fi
 
 def test_obstacles_behind_the_object_do_not_raise_the_clearance_height():
     # A wall 0.2 m behind the object (seen from the camera) is not on the arm's way.
-    from systems.fetch_geometry import estimate_grasp
+    from skills.fetch.geometry import estimate_grasp
     x, y = 0.85, 0.0
     wall = (Box(0.05, 1.0, 1.0), RigidTransform([x + 0.2 + 0.025, y, TABLE_TOP + 0.5]))
     K, X, depth = render_scene([(Cylinder(0.04, 0.10), RigidTransform([x, y, TABLE_TOP + 0.05])), wall], width=640, height=480)
@@ -194,7 +204,7 @@ def test_the_swing_region_reaches_a_headboard_end_but_leaves_the_robots_own_arm_
     # Seed 900160: a bottle on a bed 0.34 m from the end of the 0.9 m headboard, on the side
     # the arm swings back to its carry posture. The robot's own arm in the view (here a box
     # near the robot's base axis) is not an obstacle.
-    from systems.fetch_geometry import obstacle_height
+    from skills.fetch.geometry import obstacle_height
     x, y = 0.85, 0.0
     headboard = (Box(0.08, 0.5, 0.9 - TABLE_TOP), RigidTransform([x - 0.2, y - 0.30 - 0.25, (0.9 + TABLE_TOP) / 2]))
     robot_xy = (0.25, 0.0)  # the base axis 0.6 m from the bottle, 0.53 m from the headboard's end

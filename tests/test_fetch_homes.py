@@ -3,8 +3,18 @@ from __future__ import annotations
 
 import pytest
 
-from systems.fetch_homes import (CATEGORIES, COLORS, INSTRUCTION_TEMPLATES, OccupancyGrid, approach_point,
-                                 choose_place_spot, make_episode, navigable_component, split_of, split_seeds)
+from scenarios.fetch.homes import (
+    CATEGORIES,
+    COLORS,
+    INSTRUCTION_TEMPLATES,
+    SPLIT_BASE,
+    OccupancyGrid,
+    approach_point,
+    choose_place_spot,
+    make_episode,
+    navigable_component,
+    split_seeds,
+)
 
 SEEDS = split_seeds("test", 6) + split_seeds("train", 4)
 
@@ -79,9 +89,9 @@ def test_place_spot_is_on_the_goal_surface_away_from_objects(episodes):
         assert abs(spot[2] - goal.height) < 1e-9
 
 
-def test_splits_are_disjoint_and_recognised():
+def test_splits_are_disjoint_and_start_at_their_bases():
     tr, va, te = (set(split_seeds(s, 1000)) for s in ("train", "val", "test"))
     assert not (tr & va or tr & te or va & te)
-    assert split_of(next(iter(te))) == "test" and split_of(next(iter(tr))) == "train"
+    assert min(te) == SPLIT_BASE["test"] and min(tr) == SPLIT_BASE["train"] and min(va) == SPLIT_BASE["val"]
     with pytest.raises(ValueError):
         split_seeds("holdout", 3)

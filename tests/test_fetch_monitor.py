@@ -4,10 +4,11 @@ from __future__ import annotations
 import pytest
 from pydrake.math import RigidTransform
 
-from diagrams.fetch_home import FetchScenario, FetchStation, add_decision_layer
-from systems.fetch_agent import ReplayPolicy
-from systems.fetch_homes import single_table_episode
-from systems.fetch_types import AgentAction, DispatchStatus, StageFlags
+from diagrams.fetch.station import FetchStation, add_decision_layer
+from scenarios.fetch.homes import single_table_episode
+from scenarios.fetch.schema import FetchScenario
+from skills.fetch.policies import ReplayPolicy
+from skills.fetch.types import AgentAction, DispatchStatus, StageFlags
 
 
 @pytest.fixture(scope="module")

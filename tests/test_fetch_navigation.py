@@ -8,9 +8,14 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from systems.fetch_homes import OccupancyGrid, approach_point, make_episode
-from systems.fetch_navigation import GridPlanner, evaluate_segments, make_segments, NavParams
-from systems.fetch_robot import ARM8, CARRY, FetchKinematics
+from models.fetch.robot import ARM8, CARRY, FetchKinematics
+from scenarios.fetch.homes import OccupancyGrid, approach_point, make_episode
+from skills.fetch.navigation import (
+    GridPlanner,
+    NavParams,
+    evaluate_segments,
+    make_segments,
+)
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +122,7 @@ def test_the_goal_spot_keeps_the_arm_clear_of_a_door_jamb():
     # Seed 900160: the free spot nearest the desk's place spot is 0.40 m from a jamb; the
     # final turn there pinned the arm against the wall and the bottle was pushed out. An
     # equally near spot 0.6 m from the walls exists.
-    from systems.fetch_homes import choose_place_spot
+    from scenarios.fetch.homes import choose_place_spot
 
     ep = make_episode(900160)
     grid = OccupancyGrid(home=ep.home)

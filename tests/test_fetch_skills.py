@@ -7,9 +7,10 @@ import math
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from diagrams.fetch_home import FetchScenario, FetchStation
-from systems.fetch_homes import single_table_episode
-from systems.fetch_types import ArmCommand, NavCommand
+from diagrams.fetch.station import FetchStation
+from scenarios.fetch.homes import single_table_episode
+from scenarios.fetch.schema import FetchScenario
+from skills.fetch.types import ArmCommand, NavCommand
 
 
 def make(episode=None):
@@ -127,9 +128,9 @@ def perceive_pick(st, ctx, body="object_0", *, yaw_from_perception=True):
     (as the expert draws it) + head depth -> estimate_grasp -> ArmCommand."""
     import numpy as np
 
-    from systems.fetch_expert import label_box
-    from systems.fetch_geometry import estimate_grasp
-    from vlm.owmm_schema import pixels_to_box
+    from skills.fetch.expert import label_box
+    from skills.fetch.geometry import estimate_grasp
+    from vlm.fetch.owmm_schema import pixels_to_box
 
     cam_ctx = st.camera.GetMyContextFromRoot(ctx)
     depth = np.array(st.camera.depth_image_32F_output_port().Eval(cam_ctx).data)[:, :, 0]
@@ -188,7 +189,7 @@ def test_pick_of_a_turned_box_closes_the_fingers_across_its_short_side(yaw_obj):
 def _bed_beside_sphere_episode():
     """Seed 900073's pick in a one-room scene: a peach on a bed, 0.125 m from the 0.9 m high
     headboard on the arm's (right) side; the robot stands in front of it."""
-    from systems.fetch_homes import Episode, Furniture, Home, PlacedObject, Room
+    from scenarios.fetch.homes import Episode, Furniture, Home, PlacedObject, Room
 
     room = Room(name="bedroom", bounds=(0.05, 0.05, 5.95, 4.95), floor_color=(0.8, 0.78, 0.7))
     # Front (+x_F) faces -y; the headboard (+y_F end) is at x = bx + 0.985. (bx, by) put the
@@ -225,7 +226,7 @@ def test_pick_of_a_sphere_beside_a_headboard_swings_in_above_it_and_holds_it_at_
 
 
 def test_the_approach_is_raised_over_an_obstacle_only_when_it_can_be_cleared():
-    from systems.fetch_arm import ArmParams, pre_height
+    from skills.fetch.arm import ArmParams, pre_height
 
     p = ArmParams()
     assert pre_height(p, 0.60, None, 0.019) == pytest.approx(0.72)  # nominal: 0.12 over the target

@@ -13,20 +13,23 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from pydrake.geometry import Box
 from pydrake.math import RigidTransform
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction,
-                                     ExternallyAppliedSpatialForce, MultibodyPlantConfig)
+from pydrake.multibody.plant import (
+    AddMultibodyPlant,
+    CoulombFriction,
+    ExternallyAppliedSpatialForce,
+    MultibodyPlantConfig,
+)
 from pydrake.multibody.tree import JacobianWrtVariable, PdControllerGains
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from common.errors import UserError
-from systems.force_estimator import ExternalForceEstimator
+from systems.g1.force_estimator import ExternalForceEstimator
 
 TIME_STEP = 0.002
 # Fingertip sphere: centre on the last link's x axis, and its radius.

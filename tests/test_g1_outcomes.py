@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from common.errors import UserError
-from diagrams.g1_cli import parse_pins
-from diagrams.g1_outcomes import check_outcome, control_metrics
-from diagrams.g1_scenario import OutcomeCheck
-from systems.types import ArmParameters, ControlParameters
+from common.types import ArmParameters, ControlParameters
+from diagrams.g1.cli import parse_pins
+from scenarios.g1.outcomes import check_outcome, control_metrics
+from scenarios.g1.schema import OutcomeCheck
 
 T = np.arange(0.0, 6.0, 0.04)
 

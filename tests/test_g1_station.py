@@ -12,11 +12,19 @@ from pydrake.math import RigidTransform
 
 import app
 from common.errors import UserError
-from diagrams.g1_run import head_camera_image, label_image, run_instance
-from diagrams.g1_scenario import (
-    Scenario, list_scenarios, load_scenario, load_scenario_file, sample_instance, with_overrides)
-from diagrams.g1_tabletop import arm_joint_names, build_g1_station, load_station_config, make_control_plant
-from systems.types import ArmParameters, ControlParameters
+from common.types import ArmParameters, ControlParameters
+from diagrams.g1.run import head_camera_image, label_image, run_instance
+from diagrams.g1.station import build_g1_station
+from models.g1.config import load_station_config
+from models.g1.robot import arm_joint_names, make_control_plant
+from scenarios.g1.schema import (
+    Scenario,
+    list_scenarios,
+    load_scenario,
+    load_scenario_file,
+    sample_instance,
+    with_overrides,
+)
 
 SCENARIOS = list_scenarios()
 

@@ -6,9 +6,9 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from common.envelope import GRIPPER_OPEN
 from common.errors import UserError
-from systems.hand_motion import ArmPlan, HandMotionSource, closing_fraction
-from systems.joint_targets import JointTargets, finger_target
-from systems.types import ArmParameters, ControlParameters
+from common.types import ArmParameters, ControlParameters
+from systems.g1.hand_motion import ArmPlan, HandMotionSource, closing_fraction
+from systems.g1.joint_targets import JointTargets, finger_target
 
 
 def test_closing_fraction_ramps_after_close_and_back_after_open():

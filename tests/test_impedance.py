@@ -9,15 +9,21 @@ import math
 
 import numpy as np
 import pytest
-
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
 from common.envelope import D_MAX, K_MAX
 from common.errors import UserError
-from systems.impedance import (PAPER_CONTROL_ROWS, PERIOD_S, CartesianImpedance, damping_ratio,
-                               discretize_zoh, paper_to_si, validate_gains)
-from systems.types import ArmParameters, ControlParameters
+from common.types import ArmParameters, ControlParameters
+from systems.g1.impedance import (
+    PAPER_CONTROL_ROWS,
+    PERIOD_S,
+    CartesianImpedance,
+    damping_ratio,
+    discretize_zoh,
+    paper_to_si,
+    validate_gains,
+)
 
 X_WD = RigidTransform(RollPitchYaw(0.3, -0.2, 1.1), [0.35, -0.2, 0.9])
 

@@ -6,7 +6,13 @@ import json
 
 import pytest
 
-from vlm.owmm_schema import ParseError, ParsedAction, box_to_pixels, parse_reply, pixels_to_box
+from vlm.fetch.owmm_schema import (
+    ParsedAction,
+    ParseError,
+    box_to_pixels,
+    parse_reply,
+    pixels_to_box,
+)
 
 
 def reply(action, info, **extra):

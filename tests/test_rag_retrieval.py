@@ -12,10 +12,16 @@ import pytest
 from common.envelope import GRIPPER_OPEN
 from common.errors import UserError
 from rag import embedder as embedder_module
-from rag.calibration import CALIBRATION_SPLIT, TEST_SPLIT, fingerprints, load_paraphrases
+from rag.abstention import NO_ABSTENTION, Thresholds
+from rag.calibration import (
+    CALIBRATION_SPLIT,
+    TEST_SPLIT,
+    fingerprints,
+    load_paraphrases,
+)
 from rag.embedder import MAX_QUERY_CHARS, Embedder, model_dir
 from rag.index import INDEX_KINDS, IndexConfig, VectorIndex
-from rag.retrieval import NO_ABSTENTION, QueryError, Retriever, Thresholds, default_retriever
+from rag.retrieval import QueryError, Retriever, default_retriever
 from rag.schema import load_gripper, load_impedance
 
 CANONICAL = {

@@ -11,7 +11,12 @@ import pytest
 from common.envelope import GRIPPER_CLOSED, GRIPPER_OPEN
 from common.errors import UserError
 from rag.schema import (
-    GRIPPER_PATH, IMPEDANCE_PATH, load_gripper, load_impedance, most_compliant, parse_impedance,
+    GRIPPER_PATH,
+    IMPEDANCE_PATH,
+    load_gripper,
+    load_impedance,
+    most_compliant,
+    parse_impedance,
 )
 
 SCENE_TASKS = {

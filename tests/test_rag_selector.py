@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 
 import pytest
-
 from pydrake.common.value import Value
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -13,9 +12,9 @@ from pydrake.systems.primitives import ConstantValueSource
 
 from common.envelope import GRIPPER_OPEN
 from common.errors import UserError
+from common.types import ControlParameters, TaskInference
 from rag.retrieval import default_retriever
-from systems.rag_selector import LABEL_CHECK_PERIOD_S, RagSelector
-from systems.types import ControlParameters, TaskInference
+from systems.g1.rag_selector import LABEL_CHECK_PERIOD_S, RagSelector
 
 
 class CountingRetriever:

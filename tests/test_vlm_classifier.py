@@ -6,8 +6,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import ImageRgba8U
 
 from common.errors import UserError
-from systems.types import TaskInference
-from systems.vlm_classifier import VlmClassifier, make_vlm_classifier
+from common.types import TaskInference
+from systems.g1.vlm_classifier import VlmClassifier, make_vlm_classifier
 from vlm.backend import BackendBase
 from vlm.classify import Classifier
 from vlm.tree import load_tree

@@ -1,5 +1,5 @@
 """The committed embedded model reads rendered head-camera images it has never seen (test
-seeds, vlm/seeds.py) and classifies them; other sizes and aspects work; `perceive` prints
+seeds, vlm/g1/seeds.py) and classifies them; other sizes and aspects work; `perceive` prints
 one JSON line per image in order and names a corrupt file in one line."""
 import json
 import statistics
@@ -22,8 +22,8 @@ HELD_OUT = range(3_900_000, 3_900_010)
 
 @pytest.fixture(scope="module")
 def rendered():
-    from vlm.dataset import record_of, sample_scene
-    from vlm.render import SceneRenderer
+    from vlm.g1.dataset import record_of, sample_scene
+    from vlm.g1.render import SceneRenderer
 
     renderer = SceneRenderer()
     out = []

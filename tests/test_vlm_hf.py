@@ -16,8 +16,15 @@ WORDS = ["Yes", "No", "yes", "no", "Is", "there", "a", "the", "it", "Answer", "o
 def build_tiny_llava(path):
     import torch
     from tokenizers import Tokenizer, models, pre_tokenizers
-    from transformers import (CLIPImageProcessor, CLIPVisionConfig, LlamaConfig, LlavaConfig,
-                              LlavaForConditionalGeneration, LlavaProcessor, PreTrainedTokenizerFast)
+    from transformers import (
+        CLIPImageProcessor,
+        CLIPVisionConfig,
+        LlamaConfig,
+        LlavaConfig,
+        LlavaForConditionalGeneration,
+        LlavaProcessor,
+        PreTrainedTokenizerFast,
+    )
 
     specials = ["<unk>", "<pad>", "<s>", "</s>", "<image>"]
     vocab = {w: i for i, w in enumerate(specials + WORDS)}
@@ -60,8 +67,8 @@ def test_hf_backend_reads_a_yes_probability_from_next_token_logits(tiny_dir):
     # Deterministic: the same question gives the same probability.
     assert backend.ask(image, "Is there a tomato on the table?")[1] == p
     # The probability is the softmax of the "Yes" and "No" logits of the next token.
-    from PIL import Image
     import torch
+    from PIL import Image
     inputs = backend.processor(text=[backend.prompt("Is there a tomato on the table?")],
                                images=[Image.fromarray(image)], return_tensors="pt")
     with torch.inference_mode():

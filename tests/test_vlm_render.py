@@ -11,10 +11,11 @@ from vlm.tree import load_tree
 
 @pytest.mark.slow
 def test_fast_render_matches_the_station_head_camera(tmp_path):
-    from diagrams.g1_cli import render_instance
-    from diagrams.g1_scenario import load_scenario, sample_instance
     from PIL import Image
-    from vlm.render import SceneRenderer, SceneSample
+
+    from diagrams.g1.cli import render_instance
+    from scenarios.g1.schema import load_scenario, sample_instance
+    from vlm.g1.render import SceneRenderer, SceneSample
 
     renderer = SceneRenderer()
     for name in ("g1/dual_placement", "g1/tool_interaction", "g1/lift_plush_toy"):
@@ -27,8 +28,8 @@ def test_fast_render_matches_the_station_head_camera(tmp_path):
 
 @pytest.mark.slow
 def test_samples_repeat_and_occluders_hide_part_of_their_object():
-    from vlm.dataset import record_of, sample_scene
-    from vlm.render import SceneRenderer
+    from vlm.g1.dataset import record_of, sample_scene
+    from vlm.g1.render import SceneRenderer
 
     renderer = SceneRenderer()
     a = renderer.render_current(sample_scene(renderer, 1_000_017, occlusion=1.0))

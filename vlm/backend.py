@@ -56,6 +56,3 @@ def as_rgb(image) -> np.ndarray:
     return np.ascontiguousarray(a[:, :, :3])
 
 
-def yes_from_p(p: float) -> tuple[bool, float]:
-    p = float(min(1.0, max(0.0, p)))
-    return p >= 0.5, p

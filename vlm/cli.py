@@ -1,6 +1,6 @@
 """`app.py dataset | train | perceive`: the G1 perception front end's commands.
 
-    dataset --n N --seed S --out DIR      rendered images + ground-truth answers (vlm/dataset.py)
+    dataset --n N --seed S --out DIR      rendered images + ground-truth answers (vlm/g1/dataset.py)
     train --data DIR [DIR ...] --val DIR  trains the embedded model (vlm/train.py)
     perceive IMAGE [IMAGE ...] [--vlm embedded|hf:DIR] [--trust-remote-code]
         one JSON line per image, in order:
@@ -34,7 +34,7 @@ MIN_CONFIDENCE = 0.5
 def register(subparsers) -> None:
     p = subparsers.add_parser("dataset", help="render randomized G1 head-camera images with ground-truth answers")
     p.add_argument("--n", type=int, required=True, help="number of images (one per seed)")
-    p.add_argument("--seed", type=int, required=True, help="first seed (see vlm/seeds.py for the split ranges)")
+    p.add_argument("--seed", type=int, required=True, help="first seed (see vlm/g1/seeds.py for the split ranges)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--spread", type=float, default=1.5,
                    help="scale of the scenarios' randomization ranges (default 1.5; the station's is 1)")
@@ -66,7 +66,7 @@ def register(subparsers) -> None:
 
 
 def cmd_dataset(args) -> int:
-    from vlm.dataset import generate
+    from vlm.g1.dataset import generate
 
     if args.n <= 0:
         raise UserError(f"--n must be > 0, got {args.n}")

@@ -27,12 +27,12 @@ from typing import Sequence
 import numpy as np
 
 from common.errors import UserError
+from common.paths import REPO
 from vlm.backend import BackendBase, as_rgb
 from vlm.image import MODEL_SIZE, to_model_input
 
 log = logging.getLogger(__name__)
 
-REPO = Path(__file__).resolve().parent.parent
 WEIGHTS = REPO / "models" / "vlm" / "g1_embedded.safetensors"
 TRAIN_HINT = ("train it with `python app.py dataset --n 6000 --seed 1000000 --out data/vlm/train && "
               "python app.py dataset --n 1000 --seed 2000000 --out data/vlm/val && "
@@ -122,8 +122,8 @@ def embed_questions(questions: Sequence[str]) -> np.ndarray:
 
 
 def save_weights(path: Path, net, questions: Sequence[str], q_emb: np.ndarray, meta: dict) -> None:
-    from safetensors.torch import save_file
     import torch
+    from safetensors.torch import save_file
 
     tensors = {f"net.{k}": v.detach().contiguous().clone() for k, v in net.state_dict().items()}
     tensors["question_embeddings"] = torch.from_numpy(np.ascontiguousarray(q_emb, dtype=np.float32))

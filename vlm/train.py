@@ -19,8 +19,15 @@ import numpy as np
 from PIL import Image
 
 from common.errors import UserError
-from vlm.embedded import ARCH, WEIGHTS, build_net, embed_questions, save_weights, to_tensor
-from vlm.seeds import RANGES, split_of
+from vlm.embedded import (
+    ARCH,
+    WEIGHTS,
+    build_net,
+    embed_questions,
+    save_weights,
+    to_tensor,
+)
+from vlm.g1.seeds import RANGES, split_of
 from vlm.tree import load_tree
 
 log = logging.getLogger(__name__)
@@ -40,7 +47,7 @@ def load_dataset(dirs: list[Path], tree, *, split: str) -> dict:
             r = json.loads(line)
             if split_of(int(r["seed"])) != split:
                 raise UserError(f"{labels}:{line_no}: seed {r['seed']} is not in the {split} range "
-                                f"{RANGES[split][0]}..{RANGES[split][1] - 1} (vlm/seeds.py)")
+                                f"{RANGES[split][0]}..{RANGES[split][1] - 1} (vlm/g1/seeds.py)")
             if set(r["answers"]) != set(nodes):
                 raise UserError(f"{labels}:{line_no}: answers do not match the question tree's nodes")
             images.append(np.asarray(Image.open(d / r["file"]).convert("RGB"), dtype=np.uint8))
@@ -220,7 +227,7 @@ and a channel gate; an MLP on the pooled features and the question gives the log
 labels or `unknown` (label "", confidence 0).
 
 **Training data**: rendered by this repository (`app.py dataset`, fast scene-only renderer
-`vlm/render.py`, identical pixels to the station's head camera for the same instance and light):
+`vlm/g1/render.py`, identical pixels to the station's head camera for the same instance and light):
 the nine scenes of `scenarios/g1/` and `none` (empty table or only distractors), one image per
 seed, scene = seed mod 10; viewpoint, object placement and arm pose from the scenarios'
 randomization ranges x 1.5; 5 light presets; 0-3 distractor objects; 30 % of the task images with
@@ -262,7 +269,7 @@ unseen test seeds is `benchmarks/perception.py`.
 **Limits**: trained only on this repository's rendered scenes (nine tasks, Drake's VTK renderer);
 it is not a general VLM and says nothing useful about real photographs or other scenes. Objects
 it has never seen are meant to end in `unknown`, but only the distractor shapes in
-`vlm/render.py` were seen as negatives.
+`vlm/g1/render.py` were seen as negatives.
 
 Re-create (the same seeds give the same images; training is seeded and uses torch's
 deterministic algorithms, but bit-identical weights across machines were not checked):

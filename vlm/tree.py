@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from common.errors import UserError
-from systems.types import TaskInference
+from common.types import TaskInference
 
 QUESTIONS_DIR = Path(__file__).resolve().parent / "questions"
 G1_TREE = QUESTIONS_DIR / "g1.yaml"
@@ -128,8 +128,6 @@ class QuestionTree:
         """Ground-truth answer to every question for a scene key (or "none")."""
         return [scene in n.yes_for for n in self.nodes.values()]
 
-    def scene_keys(self) -> list[str]:
-        return list(self.labels) + [NONE_SCENE]
 
     def leaf_for(self, scene: str) -> str:
         """The leaf the ground-truth answers lead to (checks the tree against yes_for)."""

@@ -73,8 +73,8 @@ control:
   default_D: [2.0, 2.0, 2.0]    # paper scale
   default_gripper_angle: 0.30   # rad
 
-# Cartesian impedance law (systems/impedance.py) and external-force estimator
-# (systems/force_estimator.py). K, D come in the databases' (paper's) scale and map to SI
+# Cartesian impedance law (systems/g1/impedance.py) and external-force estimator
+# (systems/g1/force_estimator.py). K, D come in the databases' (paper's) scale and map to SI
 # by K_SI = k_si_per_unit * K, D_SI = d_si_per_unit * D.
 impedance:
   period: 0.02                  # s, 50 Hz as in the paper

@@ -1,6 +1,6 @@
 # The Fetch home task: "Move {object} from the {receptacle} to the {goal}" in a generated
 # home (seed), solved by the agent through OWMM-Agent JSON actions. Fields: FetchScenario in
-# diagrams/fetch_home.py (every field documented there).
+# scenarios/fetch/schema.py (every field documented there).
 description: "Fetch in a generated home moves an object between receptacles (OWMM-Agent actions)"
 seed: 900000          # test split (seeds 900000..); override with --seed
 agent: expert         # scripted expert reading the ground truth

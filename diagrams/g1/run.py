@@ -1,0 +1,230 @@
+"""Runs one G1 scenario instance and writes what a user reads afterwards.
+
+With a record directory: `recording.html` (Meshcat StaticHtml, offline), `head_camera.png`
+(the egocentric view at t = 0), `timeseries.csv` (Telemetry columns), `summary.json`.
+Everything recorded so far is written even when the simulation fails part-way; the
+summary then says `"status": "failed"` and the error.
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import dataclasses
+import json
+import logging
+import os
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from pydrake.geometry import Meshcat
+from pydrake.systems.analysis import Simulator
+
+from common.types import ARMS
+from diagrams.g1.station import G1Station, build_g1_station
+from scenarios.g1.outcomes import active_arms, all_arm_metrics, evaluate_outcomes
+from scenarios.g1.schema import Instance, load_scenario, sample_instance, with_overrides
+
+log = logging.getLogger(__name__)
+
+
+@contextlib.contextmanager
+def quiet_native_stdout():
+    """Silences C-level stdout for the duration (OSQP, used by differential IK, prints
+    "Polishing not needed" on every solve and has no option that Drake's
+    DifferentialInverseKinematicsSystem exposes to turn it off). Python's logging goes
+    to stderr and is not affected."""
+    libc = ctypes.CDLL(None)
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        libc.fflush(None)
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        libc.fflush(None)
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def head_camera_image(station: G1Station, root_context) -> np.ndarray:
+    """RGB image (H x W x 3, uint8) of the head camera in `root_context`'s state."""
+    sensor = station.camera.sensor()
+    image = sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(root_context))
+    return np.array(image.data[:, :, :3], copy=True)
+
+
+def label_image(station: G1Station, root_context) -> np.ndarray:
+    sensor = station.camera.sensor()
+    image = sensor.label_image_output_port().Eval(sensor.GetMyContextFromRoot(root_context))
+    return np.array(image.data[:, :, 0], copy=True)
+
+
+def timeseries(station: G1Station, root_context) -> tuple[list[str], np.ndarray]:
+    """(columns, rows) with time first."""
+    log_ = station.logger.FindLog(root_context)
+    cols = ["time"] + station.telemetry.columns()
+    if log_.num_samples() == 0:
+        return cols, np.zeros((0, len(cols)))
+    return cols, np.column_stack([log_.sample_times(), log_.data().T])
+
+
+def tracking_summary(cols: list[str], rows: np.ndarray) -> dict:
+    """Per arm: mean and max distance between desired and measured hand point, and the
+    same for z alone [m]."""
+    out = {}
+    if len(rows) == 0:
+        return out
+    c = {name: rows[:, i] for i, name in enumerate(cols)}
+    for side in ARMS:
+        d = np.stack([c[f"{side}_des_{a}"] - c[f"{side}_act_{a}"] for a in "xyz"], axis=1)
+        e = np.linalg.norm(d, axis=1)
+        out[side] = {
+            "mean_error": float(e.mean()), "max_error": float(e.max()),
+            "mean_abs_z_error": float(np.abs(d[:, 2]).mean()), "max_abs_z_error": float(np.abs(d[:, 2]).max()),
+        }
+    return out
+
+
+def outcome_summary(scenario, cols, rows, *, ok: bool) -> dict:
+    """success (all outcome checks pass, and the run completed), the per-check results,
+    and the paper's control metrics: top level for the first active arm (right before
+    left), all active arms under `arms`."""
+    if len(rows) == 0:
+        return {"success": False, "outcomes": []}
+    result = evaluate_outcomes(scenario.outcomes, cols, rows)
+    arms = all_arm_metrics(scenario, cols, rows)
+    out = {"success": bool(ok and result["success"]), "outcomes": result["checks"], "arms": arms}
+    primary = active_arms(scenario)
+    if primary:
+        out.update(arms[primary[0]])
+        out["primary_arm"] = primary[0]
+    return out
+
+
+def write_plots(record_dir: Path, scenario, cols, rows) -> None:
+    """z_tracking.png (desired, compliant, measured hand z) and forces.png (virtual,
+    estimated, true contact normal force) for every active arm."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    if len(rows) == 0:
+        return
+    c = {name: rows[:, i] for i, name in enumerate(cols)}
+    arms = active_arms(scenario) or ["right"]
+    for fname, series, ylabel in (
+        ("z_tracking.png", (("des_z", "desired"), ("cmd_z", "compliant (impedance)"), ("act_z", "measured")), "hand z [m]"),
+        ("forces.png", (("f_virtual_z", "virtual K e + D ė"), ("f_est_z", "estimated (momentum observer)"),
+                        ("f_hand_z", "true contact (plant)")), "normal force on the hand [N]"),
+    ):
+        fig, axes = plt.subplots(len(arms), 1, figsize=(9, 3.2 * len(arms)), squeeze=False, sharex=True)
+        for ax, side in zip(axes[:, 0], arms):
+            for key, label in series:
+                ax.plot(c["time"], c[f"{side}_{key}"], label=label, lw=1.3)
+            ax.set_ylabel(ylabel)
+            ax.set_title(f"{side} arm")
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=8)
+        axes[-1, 0].set_xlabel("time [s]")
+        fig.tight_layout()
+        fig.savefig(record_dir / fname, dpi=110)
+        plt.close(fig)
+
+
+def write_csv(path: Path, cols: list[str], rows: np.ndarray) -> None:
+    with open(path, "w") as f:
+        f.write(",".join(cols) + "\n")
+        for r in rows:
+            f.write(",".join(f"{x:.6g}" for x in r) + "\n")
+
+
+@dataclass
+class RunResult:
+    summary: dict       # what summary.json holds
+    station: G1Station
+    context: object     # the simulator's root context at the end
+    columns: list       # timeseries columns (time first)
+    rows: np.ndarray    # timeseries samples
+
+
+def selection_summary(station: G1Station, context) -> dict:
+    """What perception and retrieval chose (the values the controller ran with)."""
+    out = {}
+    params = station.params_port.Eval(station.params_port.get_system().GetMyContextFromRoot(context))
+    out["control_parameters"] = dataclasses.asdict(params)
+    for key in ("vlm", "rag_selector"):
+        system = station.perception.get(key)
+        if key == "rag_selector" and system is not None:
+            port = system.get_task_inference_input_port()
+            task = port.Eval(system.GetMyContextFromRoot(context))
+            out["task_inference"] = dataclasses.asdict(task)
+    return out
+
+
+def run_instance(instance: Instance, *, record_dir: Path | None = None, duration: float | None = None,
+                 control_parameters=None, source=None, name: str = "", cfg: dict | None = None) -> RunResult:
+    """Simulates `instance`; the summary is also written to record_dir. `cfg` replaces the
+    station configuration (models/g1/g1_station.yaml), e.g. for benchmark variants."""
+    duration = float(duration if duration is not None else instance.scenario.duration)
+    meshcat = Meshcat() if record_dir is not None else None
+    station = build_g1_station(instance, meshcat=meshcat, control_parameters=control_parameters, source=source,
+                               cfg=cfg)
+    simulator = Simulator(station.diagram)
+    context = simulator.get_mutable_context()
+    station.initialize_context(context)
+    summary = {"scenario": name, "seed": instance.seed, "duration": duration, "status": "running"}
+    if record_dir is not None:
+        record_dir.mkdir(parents=True, exist_ok=True)
+        Image.fromarray(head_camera_image(station, context)).save(record_dir / "head_camera.png")
+        station.meshcat_visualizer.StartRecording(set_transforms_while_recording=False)
+    wall = 0.0
+    t0 = time.perf_counter()
+    try:
+        with quiet_native_stdout():
+            simulator.Initialize()
+            t0 = time.perf_counter()
+            simulator.AdvanceTo(duration)
+        wall = time.perf_counter() - t0
+        summary["status"] = "ok"
+    except Exception as e:  # keep what was recorded, report the failure
+        wall = time.perf_counter() - t0
+        summary["status"] = "failed"
+        summary["error"] = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        log.error("simulation failed at t=%.3f s: %s", context.get_time(), summary["error"])
+        log.debug("%s", traceback.format_exc())
+    finally:
+        sim_time = context.get_time()
+        summary.update({
+            "sim_time": sim_time, "wall_time": wall,
+            "real_time_factor": sim_time / wall if wall > 0 else None,
+        })
+        cols, rows = timeseries(station, context)
+        summary["tracking"] = tracking_summary(cols, rows)
+        summary.update(outcome_summary(instance.scenario, cols, rows, ok=summary["status"] == "ok"))
+        try:
+            summary.update(selection_summary(station, context))
+        except Exception as e:  # noqa: BLE001 - a failed run may not get this far
+            log.debug("no selection summary: %s", e)
+        if record_dir is not None:
+            write_csv(record_dir / "timeseries.csv", cols, rows)
+            write_plots(record_dir, instance.scenario, cols, rows)
+            station.meshcat_visualizer.StopRecording()
+            station.meshcat_visualizer.PublishRecording()
+            (record_dir / "recording.html").write_text(meshcat.StaticHtml())
+            summary["files"] = sorted(p.name for p in record_dir.iterdir()) + ["summary.json"]
+            (record_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    return RunResult(summary=summary, station=station, context=context, columns=cols, rows=rows)
+
+
+def run_scenario(name: str, *, seed: int | None = None, duration: float | None = None,
+                 record_dir: Path | None = None, control_parameters=None, source=None) -> RunResult:
+    scenario = load_scenario(name)
+    if duration is not None:
+        scenario = with_overrides(scenario, duration=duration)
+    instance = sample_instance(scenario, seed)
+    return run_instance(instance, record_dir=record_dir, control_parameters=control_parameters,
+                        source=source, name=name)

@@ -1,0 +1,81 @@
+"""OwmmAgent: the decision-point agent (a LeafSystem). When the dispatcher is idle it gathers
+the observation (instruction, eight scene frames, head RGB-D, text history), asks its
+policy for one reply, parses it with vlm/fetch/owmm_schema.py and publishes the AgentAction.
+"""
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
+
+from models.fetch.robot import FetchKinematics
+from skills.fetch.policies import Observation
+from skills.fetch.pose_graph import PoseGraph
+from skills.fetch.types import AgentAction, DispatchStatus
+from vlm.fetch.owmm_schema import parse_reply
+
+
+class OwmmAgent(LeafSystem):
+    """Asks the policy for an action whenever the dispatcher has reported the previous one.
+
+    .. pydrake_system::
+
+        name: OwmmAgent
+        input_ports:
+        - color_image
+        - depth_image
+        - label_image
+        - robot_state
+        - world_state
+        - status
+        output_ports:
+        - action
+
+    The camera ports are evaluated (so rendered) only inside the decision event. The
+    policy is a constructor member; `on_decision(observation, action)` is an optional
+    recorder hook.
+    """
+
+    def __init__(self, *, policy, instruction: str, pose_graph: PoseGraph, kinematics: FetchKinematics,
+                 max_steps: int, world_state_size: int, period: float = 0.05, on_decision=None):
+        super().__init__()
+        self._policy = policy
+        self._instruction = instruction
+        self._graph = pose_graph
+        self._kin = kinematics
+        self._max_steps = max_steps
+        self._on_decision = on_decision
+        self._state = self.DeclareAbstractState(AbstractValue.Make(AgentAction()))
+        self._rgb = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U()))
+        self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F()))
+        self._label = self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I()))
+        self._robot_state = self.DeclareVectorInputPort("robot_state", 30)
+        self._world_state = self.DeclareVectorInputPort("world_state", world_state_size)
+        self._status = self.DeclareAbstractInputPort("status", AbstractValue.Make(DispatchStatus()))
+        self.DeclareStateOutputPort("action", self._state)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+
+    def _update(self, context, state):
+        last: AgentAction = context.get_abstract_state(self._state).get_value()
+        status: DispatchStatus = self._status.Eval(context)
+        if status.busy or status.seq != last.seq or status.placed or last.seq >= self._max_steps:
+            return EventStatus.DidNothing()
+        x = np.asarray(self._robot_state.Eval(context))
+        obs = Observation(
+            step=last.seq + 1, time=context.get_time(), instruction=self._instruction,
+            rgb=np.asarray(self._rgb.Eval(context).data)[:, :, :3].copy(),
+            depth=np.asarray(self._depth.Eval(context).data)[:, :, 0].copy(),
+            label=np.asarray(self._label.Eval(context).data)[:, :, 0].copy(),
+            X_WC=self._kin.X_WC(x[:15]).GetAsMatrix4(), robot_q=x[:15].copy(),
+            world_state=np.asarray(self._world_state.Eval(context)).copy(),
+            pose_graph=self._graph, status=status)
+        try:
+            reply = self._policy.decide(obs)
+        except Exception as e:  # a broken policy is an invalid reply, not a crash
+            reply = f"<policy error: {type(e).__name__}: {e}>"
+        action = AgentAction(seq=last.seq + 1, reply=str(reply), parsed=parse_reply(reply), time=context.get_time())
+        if self._on_decision is not None:
+            self._on_decision(obs, action)
+        state.get_mutable_abstract_state(self._state).set_value(action)
+        return EventStatus.Succeeded()

@@ -1,0 +1,241 @@
+"""FetchArm: the pick / place phase sequencer for the Fetch arm (a LeafSystem).
+
+When a new ArmCommand arrives it plans the phases (skills/fetch/arm.py: plan_pick,
+plan_place, pre_height) and then, phase by phase, moves the torso + arm in joint space
+between postures or the tool in straight Cartesian lines through Drake's
+DifferentialInverseKinematicsIntegrator (approach, descend, lift), and commands the fingers.
+
+The top-down tool turns to the commanded grasp yaw (perception: across a box's short side),
+taking the equivalent yaw (mod pi) nearest the base's. The pre-grasp / pre-place pose and the
+lift / retreat are raised over an obstacle beside the target (ArmCommand.clear_z, e.g. a
+headboard next to the object), so the joint-space swing in and out passes above it.
+
+Grasps are real contact grasps: the two finger boxes squeeze the object through the plant's
+hydroelastic contact (friction 1.0); nothing welds the object to the hand. A pick succeeds
+when, after lifting, the fingers are still held apart by something (proprioception only).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from models.fetch.robot import (
+    ARM8,
+    CARRY,
+    FINGER_OPEN,
+    FINGERS,
+    FetchKinematics,
+    tool_rotation,
+)
+from skills.fetch.arm import ArmParams, _smooth, plan_pick, plan_place, pre_height
+from skills.fetch.geometry import yaw_near
+from skills.fetch.types import ArmCommand, ArmPhase, ArmState
+
+
+class FetchArm(LeafSystem):
+    """Runs one pick or place at a time.
+
+    .. pydrake_system::
+
+        name: FetchArm
+        input_ports:
+        - command
+        - robot_state
+        - ik_positions
+        output_ports:
+        - X_WE_desired
+        - use_robot_state
+        - arm_desired
+        - gripper_desired
+        - state
+
+    `command` is an ArmCommand; `ik_positions` the differential IK integrator's joint
+    positions (15, JOINTS order). `X_WE_desired` and `use_robot_state` drive the integrator
+    (tool frame `grip_frame` in the world); `arm_desired` is torso + 7 arm joint targets (8),
+    `gripper_desired` the two finger targets. IK for the pre-grasp posture runs in the event
+    that accepts a command; outputs read state, time and (in Cartesian phases) the integrator.
+    """
+
+    def __init__(self, *, kinematics: FetchKinematics, params: ArmParams, initial_q8=CARRY):
+        super().__init__()
+        self._kin = kinematics
+        self._p = params
+        self._i8 = [kinematics.q_index[n] for n in ARM8]
+        self._if = [kinematics.q_index[n] for n in FINGERS]
+        init = ArmState(q_hold=tuple(float(v) for v in initial_q8), gripper=FINGER_OPEN)
+        self._state = self.DeclareAbstractState(AbstractValue.Make(init))
+        self._command = self.DeclareAbstractInputPort("command", AbstractValue.Make(ArmCommand()))
+        self._robot_state = self.DeclareVectorInputPort("robot_state", 30)
+        self._ik = self.DeclareVectorInputPort("ik_positions", 15)
+        st = {self.abstract_state_ticket(self._state), self.time_ticket()}
+        self.DeclareAbstractOutputPort("X_WE_desired", lambda: AbstractValue.Make(RigidTransform()),
+                                       self._calc_X_WE, prerequisites_of_calc=st)
+        self.DeclareAbstractOutputPort("use_robot_state", lambda: AbstractValue.Make(True),
+                                       self._calc_use_robot_state, prerequisites_of_calc=st)
+        self.DeclareVectorOutputPort("arm_desired", 8, self._calc_arm,
+                                     prerequisites_of_calc=st | {self._ik.ticket()})
+        self.DeclareVectorOutputPort("gripper_desired", 2, self._calc_gripper, prerequisites_of_calc=st)
+        self.DeclareStateOutputPort("state", self._state)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(params.period, 0.0, self._update)
+
+    # -- events ---------------------------------------------------------------------------
+    def _update(self, context, state):
+        s: ArmState = context.get_abstract_state(self._state).get_value()
+        cmd: ArmCommand = self._command.Eval(context)
+        x = np.asarray(self._robot_state.Eval(context))
+        t = context.get_time()
+        if cmd.seq > s.seq:
+            s = self._start(cmd, x, t, s, context)
+        elif s.active:
+            s = self._advance(s, x, t, context)
+        state.get_mutable_abstract_state(self._state).set_value(s)
+        return EventStatus.Succeeded()
+
+    def _start(self, cmd: ArmCommand, x, t, s: ArmState, context) -> ArmState:
+        q = x[:15]
+        base_yaw = float(q[self._kin.q_index["base_yaw_joint"]])
+        yaws = [base_yaw]
+        if cmd.kind == "pick" and cmd.yaw is not None:
+            # The equivalent grasp with the least wrist turn, then the same grasp turned by pi
+            # (the wrist roll may run out of range one way), then the base's yaw (a grasp off
+            # the object's axis beats none).
+            y0 = yaw_near(float(cmd.yaw), base_yaw)
+            yaws = [y0, y0 + (math.pi if y0 < base_yaw else -math.pi), base_yaw]
+        base = replace(s, seq=cmd.seq, kind=cmd.kind, yaw=yaws[0], result="", success=False)
+        if cmd.kind == "pick":
+            target = np.asarray(cmd.p_W, dtype=float)
+            # The lowest part swinging over an obstacle: the open fingertips on the way in,
+            # the object's bottom on the way out.
+            low_below_tool = self._p.fingertip_below_tool
+            low_when_lifted = max(cmd.grip_above_bottom, self._p.fingertip_below_tool)
+        elif cmd.kind == "place":
+            if min(float(x[i]) for i in self._if) < self._p.empty_gap:
+                return replace(base, active=False, result="place failed: the gripper is empty (the object was dropped)")
+            target = np.asarray(cmd.p_W, dtype=float) + (0, 0, cmd.grip_above_bottom + self._p.release_clearance)
+            # ... the held object's bottom on the way in, the fingertips on the way out.
+            low_below_tool = max(cmd.grip_above_bottom, self._p.fingertip_below_tool)
+            low_when_lifted = self._p.fingertip_below_tool
+        else:
+            return replace(base, active=False, result=f"arm: unknown command {cmd.kind!r}")
+        raised = pre_height(self._p, float(target[2]), cmd.clear_z, low_below_tool)
+        nominal = float(target[2] + self._p.approach_height)
+        found = None
+        for yaw in yaws:
+            # A pre-pose raised over an obstacle first; out of reach, the nominal one.
+            for pre_z in ([raised, nominal] if raised > nominal else [nominal]):
+                q_pre = self._kin.solve_tool_ik(q, (target[0], target[1], pre_z), yaw)
+                if q_pre is not None:
+                    break
+            q_low = self._kin.solve_tool_ik(q, target, yaw, q_seed8=q_pre) if q_pre is not None else None
+            if q_low is not None:
+                found = (yaw, pre_z, q_pre)
+                break
+        if found is None:
+            return replace(base, active=False,
+                           result=f"{cmd.kind} failed: the point ({target[0]:.2f}, {target[1]:.2f}, {target[2]:.2f}) is out of the arm's reach")
+        yaw, pre_z, q_pre = found
+        # The lift / retreat: over the obstacle with what hangs under the tool then, if the
+        # arm reaches that high; else as high as the pre-pose.
+        lift_z = max(pre_z, pre_height(self._p, float(target[2]), cmd.clear_z, low_when_lifted))
+        if lift_z > pre_z and self._kin.solve_tool_ik(q, (target[0], target[1], lift_z), yaw, q_seed8=q_pre) is None:
+            lift_z = pre_z
+        plan = (plan_pick(self._p, target, q_pre, lift_z=lift_z) if cmd.kind == "pick"
+                else plan_place(self._p, target, q_pre, lift_z=lift_z))
+        s = replace(base, yaw=yaw, plan=plan, index=0, active=True)
+        return self._enter(s, 0, x, t, context)
+
+    def _enter(self, s: ArmState, index: int, x, t, context) -> ArmState:
+        if index >= len(s.plan):
+            return self._finish(s, x)
+        ph = s.plan[index]
+        q8 = tuple(float(x[i]) for i in self._i8)
+        p_from = tuple(float(v) for v in self._kin.X_WT(x[:15]).translation())
+        if ph.kind == "joint":
+            delta = max(abs(a - b) for a, b in zip(ph.q_to, q8))
+            ph = replace(ph, duration=max(self._p.min_joint_time, delta / self._p.joint_speed))
+        elif ph.kind == "cart":
+            dist = float(np.linalg.norm(np.subtract(ph.p_to, p_from)))
+            ph = replace(ph, duration=max(self._p.min_tool_time, dist / self._p.tool_speed))
+        plan = s.plan[:index] + (ph,) + s.plan[index + 1:]
+        # Joint phases start from the last command (continuity); Cartesian ones from the tool.
+        q_start = s.q_hold if (ph.kind == "joint" and s.q_hold) else q8
+        return replace(s, plan=plan, index=index, t_phase=t, q_from=q_start, p_from=p_from,
+                       gripper=ph.gripper, gripper_from=s.gripper)
+
+    def _advance(self, s: ArmState, x, t, context) -> ArmState:
+        ph = s.plan[s.index]
+        if ph.kind == "check":
+            gaps = [float(x[i]) for i in self._if]
+            if min(gaps) < self._p.empty_gap:
+                # Nothing held: open, go back to the tuck and report.
+                fail = (ArmPhase(kind="joint", name="stow", q_to=CARRY, gripper=FINGER_OPEN),)
+                s = replace(s, plan=s.plan[:s.index + 1] + fail, result="pick failed: the gripper closed on nothing",
+                            success=False)
+        if t - s.t_phase < ph.duration:
+            return s
+        # Phase done: remember where the arm was commanded to be.
+        q_hold = s.q_hold
+        if ph.kind == "joint":
+            q_hold = tuple(ph.q_to)
+        else:
+            ik = np.asarray(self._ik.Eval(context))
+            q_hold = tuple(float(ik[i]) for i in self._i8)
+        s = replace(s, q_hold=q_hold)
+        return self._enter(s, s.index + 1, x, t, context)
+
+    def _finish(self, s: ArmState, x) -> ArmState:
+        if s.result:  # a failure message was set on the way
+            return replace(s, index=len(s.plan), active=False)
+        if s.kind == "pick":
+            msg = "pick succeeded: holding the object"
+        else:
+            msg = "place succeeded: the object was released"
+        return replace(s, index=len(s.plan), active=False, result=msg, success=True)
+
+    # -- outputs --------------------------------------------------------------------------
+    def _phase(self, context):
+        s: ArmState = context.get_abstract_state(self._state).get_value()
+        if s.active and s.index < len(s.plan):
+            return s, s.plan[s.index]
+        return s, None
+
+    def _calc_X_WE(self, context, output):
+        s, ph = self._phase(context)
+        if ph is None or ph.kind == "joint":
+            p = np.asarray(s.p_from)
+        elif ph.kind == "cart":
+            a = _smooth((context.get_time() - s.t_phase) / ph.duration)
+            p = np.asarray(s.p_from) + a * (np.asarray(ph.p_to) - np.asarray(s.p_from))
+        else:
+            p = np.asarray(ph.p_to)
+        output.set_value(RigidTransform(tool_rotation(s.yaw), p))
+
+    def _calc_use_robot_state(self, context, output):
+        s, ph = self._phase(context)
+        output.set_value(ph is None or ph.kind == "joint")
+
+    def _calc_arm(self, context, output: BasicVector):
+        s, ph = self._phase(context)
+        if ph is None:
+            output.SetFromVector(np.asarray(s.q_hold))
+        elif ph.kind == "joint":
+            a = _smooth((context.get_time() - s.t_phase) / ph.duration)
+            q0, q1 = np.asarray(s.q_from), np.asarray(ph.q_to)
+            output.SetFromVector(q0 + a * (q1 - q0))
+        else:
+            ik = np.asarray(self._ik.Eval(context))
+            output.SetFromVector(ik[self._i8])
+
+    def _calc_gripper(self, context, output: BasicVector):
+        # Grip phases ramp the fingers (a slow, even opening does not push the object).
+        s, ph = self._phase(context)
+        g = s.gripper
+        if ph is not None and ph.kind == "grip":
+            a = _smooth((context.get_time() - s.t_phase) / (0.8 * ph.duration))
+            g = s.gripper_from + a * (s.gripper - s.gripper_from)
+        output.SetFromVector(np.full(2, g))

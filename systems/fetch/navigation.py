@@ -1,0 +1,124 @@
+"""FetchNavigation: the base's navigation skill (a LeafSystem). When a new NavCommand arrives
+it plans a path in an event (skills/fetch/navigation.py: GridPlanner, make_segments) and
+then outputs the desired base (x, y, yaw) and head state of the time-parameterised path.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from skills.fetch.geometry import head_look_at
+from skills.fetch.navigation import (
+    GridPlanner,
+    NavParams,
+    _wrap,
+    evaluate_segments,
+    make_segments,
+)
+from skills.fetch.types import NavCommand, NavState
+
+
+class FetchNavigation(LeafSystem):
+    """Plans and drives the base to the free spot nearest a world point.
+
+    .. pydrake_system::
+
+        name: FetchNavigation
+        input_ports:
+        - command
+        - robot_state
+        output_ports:
+        - base_desired
+        - head_desired
+        - state
+
+    `command` is a NavCommand (abstract); `robot_state` the Fetch state [q; v] (15 + 15).
+    `base_desired` is [x, y, yaw, vx, vy, vyaw] for the base PD actuators; `head_desired`
+    [pan, tilt]. Planning happens in a periodic unrestricted update when a command with a
+    new seq arrives; the outputs read state (and time) only.
+    """
+
+    def __init__(self, *, planner: GridPlanner, params: NavParams, initial_pose, robot_q_index: dict):
+        super().__init__()
+        self._planner = planner
+        self._p = params
+        self._iq = robot_q_index  # joint name -> index in robot q
+        self._nq = 15
+        init = NavState(hold=tuple(float(v) for v in initial_pose),
+                        head_final=(0.0, params.driving_tilt), head_driving=(0.0, params.driving_tilt))
+        self._state = self.DeclareAbstractState(AbstractValue.Make(init))
+        self._command = self.DeclareAbstractInputPort("command", AbstractValue.Make(NavCommand()))
+        self._robot_state = self.DeclareVectorInputPort("robot_state", 30)
+        self.DeclareVectorOutputPort("base_desired", 6, self._calc_base,
+                                     prerequisites_of_calc={self.abstract_state_ticket(self._state), self.time_ticket()})
+        self.DeclareVectorOutputPort("head_desired", 2, self._calc_head,
+                                     prerequisites_of_calc={self.abstract_state_ticket(self._state), self.time_ticket()})
+        self.DeclareStateOutputPort("state", self._state)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(params.period, 0.0, self._update)
+
+    def _base_q(self, x):
+        return np.array([x[self._iq["base_x_joint"]], x[self._iq["base_y_joint"]], x[self._iq["base_yaw_joint"]]])
+
+    def _update(self, context, state):
+        s: NavState = context.get_abstract_state(self._state).get_value()
+        cmd: NavCommand = self._command.Eval(context)
+        x = self._robot_state.Eval(context)
+        t = context.get_time()
+        if cmd.seq > s.seq:
+            s = self._start(cmd, x, t, s)
+        elif s.active:
+            s = self._check(s, x, t)
+        state.get_mutable_abstract_state(self._state).set_value(s)
+        return EventStatus.Succeeded()
+
+    def _start(self, cmd: NavCommand, x, t: float, s: NavState) -> NavState:
+        q = self._base_q(x)
+        target = np.asarray(cmd.p_W, dtype=float)
+        pts = self._planner.plan(q[:2], target, max_goal_distance=self._p.max_goal_distance)
+        if pts is None:
+            return replace(s, seq=cmd.seq, segments=(), hold=tuple(q), active=False,
+                           result="navigation failed: no reachable free spot near the point", success=False)
+        end = pts[-1]
+        d = target[:2] - end
+        final_yaw = math.atan2(d[1], d[0]) if np.linalg.norm(d) > 0.05 else q[2]
+        segs = make_segments(t, tuple(q), pts, final_yaw, self._p)
+        torso = x[self._iq["torso_lift_joint"]]
+        head_final = head_look_at(end, final_yaw, torso, target) if np.linalg.norm(d) > 0.05 \
+            else (0.0, self._p.driving_tilt)
+        return replace(s, seq=cmd.seq, segments=segs, hold=tuple(segs[-1].end), active=True,
+                       head_final=head_final, result="", success=False)
+
+    def _check(self, s: NavState, x, t: float) -> NavState:
+        end = s.segments[-1]
+        if t < end.t1:
+            return s
+        q = self._base_q(x)
+        err_p = math.hypot(q[0] - end.end[0], q[1] - end.end[1])
+        err_yaw = abs(_wrap(q[2] - end.end[2]))
+        head = np.array([x[self._iq["head_pan_joint"]], x[self._iq["head_tilt_joint"]]])
+        err_head = float(np.max(np.abs(head - np.asarray(s.head_final))))
+        if err_p < self._p.tol_position and err_yaw < self._p.tol_yaw and err_head < self._p.tol_head:
+            return replace(s, active=False, success=True,
+                           result=f"navigation succeeded: base at ({q[0]:.2f}, {q[1]:.2f}) facing the point")
+        if t > end.t1 + self._p.settle_timeout:
+            return replace(s, active=False, success=False,
+                           result=f"navigation failed: base stopped {err_p:.2f} m from the planned spot")
+        return s
+
+    def _calc_base(self, context, output: BasicVector):
+        s: NavState = context.get_abstract_state(self._state).get_value()
+        q, v = evaluate_segments(s.segments, s.hold, context.get_time())
+        output.SetFromVector(np.concatenate([q, v]))
+
+    def _calc_head(self, context, output: BasicVector):
+        s: NavState = context.get_abstract_state(self._state).get_value()
+        t = context.get_time()
+        # The head turns to the target during the final turn in place.
+        if s.segments and t < s.segments[-1].t0:
+            output.SetFromVector(np.array(s.head_driving))
+        else:
+            output.SetFromVector(np.array(s.head_final))
