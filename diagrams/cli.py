@@ -1,8 +1,18 @@
-"""`app.py list` and `app.py run` for both robots: a scenario name `g1/NAME` runs the G1
-tabletop (diagrams/g1/cli.py: run_g1), `fetch/NAME` the Fetch home (diagrams/fetch/cli.py:
-run_fetch). The options that only one robot reads are listed under its name in `--help`."""
+"""`app.py list`, `app.py run` and `app.py diagram` for both robots.
+
+A scenario name `g1/NAME` runs the G1 tabletop (diagrams/g1/cli.py: run_g1), `fetch/NAME`
+the Fetch home (diagrams/fetch/cli.py: run_fetch); the options that only one robot reads
+are listed under its name in `--help`. `diagram g1|fetch --out FILE.svg` draws the robot's
+top-level Diagram (diagrams/<robot>/run.py: example_diagram) from Drake's
+GetGraphvizString, laid out by the `graphviz-pure` executable installed in the venv.
+"""
 from __future__ import annotations
 
+import shutil
+import sys
+from pathlib import Path
+
+from common.errors import UserError
 from scenarios.catalog import all_scenarios, check_known
 
 
@@ -31,6 +41,52 @@ def cmd_run(args) -> int:
     return run_g1(args)
 
 
+DIAGRAM_FORMATS = (".svg", ".dot")
+
+
+def graphviz_executable() -> Path:
+    """The `graphviz-pure` layout program (pip package graphviz-pure, installed beside this
+    Python by `make setup`); pydot looks programs up on PATH, so it gets the full path."""
+    exe = Path(sys.executable).parent / "graphviz-pure"
+    if not exe.exists():
+        found = shutil.which("graphviz-pure")
+        if found is None:
+            raise UserError("graphviz-pure is not installed: run `make setup` (pyproject.toml lists it)")
+        exe = Path(found)
+    return exe
+
+
+def draw(diagram, out: Path, *, depth: int) -> Path:
+    """Writes `diagram` (a built Drake Diagram) to `out` as SVG or Graphviz dot text."""
+    if out.suffix not in DIAGRAM_FORMATS:
+        raise UserError(f"--out {out}: the file name must end in {' or '.join(DIAGRAM_FORMATS)}")
+    dot = diagram.GetGraphvizString(max_depth=depth)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix == ".dot":
+        out.write_text(dot)
+        return out
+    import pydot
+
+    graph = pydot.graph_from_dot_data(dot)[0]
+    out.write_bytes(graph.create_svg(prog=str(graphviz_executable())))
+    return out
+
+
+def cmd_diagram(args) -> int:
+    if args.depth < 1:
+        raise UserError(f"--depth must be >= 1, got {args.depth}")
+    if Path(args.out).suffix not in DIAGRAM_FORMATS:
+        raise UserError(f"--out {args.out}: the file name must end in {' or '.join(DIAGRAM_FORMATS)}")
+    graphviz_executable()  # fail before building the diagram
+    if args.robot == "g1":
+        from diagrams.g1.run import example_diagram
+    else:
+        from diagrams.fetch.run import example_diagram
+    out = draw(example_diagram(), Path(args.out), depth=args.depth)
+    print(f"wrote {out}")
+    return 0
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("list", help="print one scenario name per line")
     p.add_argument("--descriptions", dest="verbose_list", action="store_true", help="also print descriptions")
@@ -54,3 +110,10 @@ def register(subparsers) -> None:
     fetch.add_argument("--agent", default="expert", help="the deciding agent (default %(default)s)")
     fetch.add_argument("--max-steps", type=int, default=None, help="decision limit per episode")
     p.set_defaults(func=cmd_run)
+
+    p = subparsers.add_parser("diagram", help="draw a robot's top-level Diagram (SVG or Graphviz dot)")
+    p.add_argument("robot", choices=["g1", "fetch"])
+    p.add_argument("--out", required=True, metavar="FILE.svg|FILE.dot")
+    p.add_argument("--depth", type=int, default=1,
+                   help="how many levels of nested Diagrams to open (default %(default)s: the station is one box)")
+    p.set_defaults(func=cmd_diagram)
