@@ -53,14 +53,11 @@ def test_place_without_holding_anything_fails_cleanly():
 
 
 def test_pose_graph_has_two_receptacle_frames_and_six_random_ones_two_metres_away():
-    from diagrams.fetch.station import FetchStation, add_decision_layer
-    from skills.fetch.pose_graph import render_pose_graph, sample_frame_specs
+    from diagrams.fetch.pipeline import build_fetch_pipeline
 
     ep = make_episode(900010)
-    st = FetchStation(episode=ep, scenario=small_scenario(),
-                      decision_layer=lambda s, b: add_decision_layer(s, b, policy=ReplayPolicy([])))
-    specs = sample_frame_specs(ep, st.grid, st.place_spot)
-    graph = render_pose_graph(st, specs, st.pose_graph)
+    st = build_fetch_pipeline(episode=ep, scenario=small_scenario(), policy=ReplayPolicy([]))
+    graph = st.scene_frames
     assert [f.index for f in graph.frames] == list(range(1, 9))
     kinds = [f.spec.kind for f in graph.frames]
     assert kinds.count("start_receptacle") == 1 and kinds.count("goal_receptacle") == 1
@@ -73,8 +70,8 @@ def test_pose_graph_has_two_receptacle_frames_and_six_random_ones_two_metres_awa
     # The receptacle frames show their receptacle; the start frame shows the target object.
     start = graph.frame(graph.index_of("start_receptacle"))
     goal = graph.frame(graph.index_of("goal_receptacle"))
-    assert (start.label == int(st.object_bodies[ep.target].index())).sum() > 0
-    assert (goal.label == int(st.furniture_bodies[ep.goal_receptacle].index())).sum() > 100
+    assert (start.label == int(st.station.object_bodies[ep.target].index())).sum() > 0
+    assert (goal.label == int(st.station.furniture_bodies[ep.goal_receptacle].index())).sum() > 100
     # The camera pose is the one Drake rendered from: the frame's depth matches the geometry.
     assert np.isfinite(goal.depth).sum() > 0.5 * goal.depth.size
 
@@ -82,18 +79,43 @@ def test_pose_graph_has_two_receptacle_frames_and_six_random_ones_two_metres_awa
 def test_nav_box_after_search_scene_frame_refers_to_that_frame():
     # In the minimal scene frame k shows the table; a box at the table's pixels in frame k
     # must send the robot to the table (not to wherever that box falls in the head view).
-    from diagrams.fetch.station import FetchStation, add_decision_layer
+    from diagrams.fetch.pipeline import build_fetch_pipeline
     from skills.fetch.expert import label_box
-    from skills.fetch.pose_graph import render_pose_graph, sample_frame_specs
     from vlm.fetch.owmm_schema import pixels_to_box
 
     ep = single_table_episode(start_pose=(1.0, 1.0, math.pi))  # facing away from the table
     sc = small_scenario(max_steps=2)
-    probe = FetchStation(episode=ep, scenario=sc, decision_layer=lambda s, b: add_decision_layer(s, b, policy=ReplayPolicy([])))
-    graph = render_pose_graph(probe, sample_frame_specs(ep, probe.grid, probe.place_spot), probe.pose_graph)
+    probe = build_fetch_pipeline(episode=ep, scenario=sc, policy=ReplayPolicy([]))
+    graph = probe.scene_frames
     k = graph.index_of("start_receptacle")
-    (u1, v1, u2, v2), _ = label_box(graph.frame(k).label, int(probe.object_bodies[ep.target].index()))
+    (u1, v1, u2, v2), _ = label_box(graph.frame(k).label, int(probe.station.object_bodies[ep.target].index()))
     box = pixels_to_box(u1, v1, u2, v2, 160, 120)
     s = run_episode(episode=ep, scenario=sc, policy=ReplayPolicy([reply("search_scene_frame", k), reply("nav_to_point", list(box))]))
     assert "navigation succeeded" in s["history"][1], s["history"]
     assert s["stages"]["at_object"]
+
+
+def test_scene_frames_enter_the_diagram_frozen_through_a_source_feeding_agent_and_dispatcher():
+    import dataclasses
+
+    import pytest
+
+    from diagrams.fetch.pipeline import build_fetch_pipeline
+
+    st = build_fetch_pipeline(episode=single_table_episode(), scenario=small_scenario(), policy=ReplayPolicy([]))
+    graph = st.scene_frames
+    assert isinstance(graph.frames, tuple) and len(graph.frames) == 8
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        graph.frames = ()
+    with pytest.raises(ValueError):
+        graph.frames[0].rgb[0, 0, 0] = 1  # read-only arrays
+    diagram = st.diagram
+    source = diagram.GetSubsystemByName("scene_frames")
+    context = diagram.CreateDefaultContext()
+    assert source.get_output_port().Eval(source.GetMyContextFromRoot(context)) is graph
+    for name in ("agent", "dispatcher"):
+        port = diagram.GetSubsystemByName(name).get_scene_frames_input_port()
+        assert port.Eval(port.get_system().GetMyContextFromRoot(context)) is graph
+    # The path is in the diagram's picture.
+    dot = diagram.GetGraphvizString(max_depth=1)
+    assert "scene_frames" in dot

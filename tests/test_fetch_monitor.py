@@ -1,10 +1,12 @@
 """The episode monitor's success definitions on hand-made world states."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import pytest
 from pydrake.math import RigidTransform
 
-from diagrams.fetch.station import FetchStation, add_decision_layer
+from diagrams.fetch.pipeline import build_fetch_pipeline
 from scenarios.fetch.homes import single_table_episode
 from scenarios.fetch.schema import FetchScenario
 from skills.fetch.policies import ReplayPolicy
@@ -13,10 +15,13 @@ from skills.fetch.types import AgentAction, DispatchStatus, StageFlags
 
 @pytest.fixture(scope="module")
 def station():
+    """The plant, objects and episode of a pipeline with a replay agent, and its EpisodeMonitor."""
     sc = FetchScenario()
     sc.camera.width, sc.camera.height = 64, 48
-    return FetchStation(episode=single_table_episode(), scenario=sc,
-                        decision_layer=lambda s, b: add_decision_layer(s, b, policy=ReplayPolicy([])))
+    pipeline = build_fetch_pipeline(episode=single_table_episode(), scenario=sc, policy=ReplayPolicy([]))
+    st = pipeline.station
+    return SimpleNamespace(plant=st.plant, object_bodies=st.object_bodies, episode=st.episode,
+                           monitor=pipeline.diagram.GetSubsystemByName("monitor"))
 
 
 def world_with_object_at(station, p):

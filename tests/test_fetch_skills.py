@@ -1,13 +1,16 @@
 """Each skill alone in a minimal scene (one table, one object), driven through the exported
-command ports of the station: navigation, a contact-grasp pick, pick + place, a pick of nothing."""
+command ports of the top-level diagram built without an agent: navigation, a contact-grasp
+pick, pick + place, a pick of nothing. Results are read from its exported output ports."""
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from diagrams.fetch.station import FetchStation
+from diagrams.fetch.pipeline import build_fetch_pipeline
+from models.fetch.robot import FINGERS
 from scenarios.fetch.homes import single_table_episode
 from scenarios.fetch.schema import FetchScenario
 from skills.fetch.types import ArmCommand, NavCommand
@@ -15,7 +18,7 @@ from skills.fetch.types import ArmCommand, NavCommand
 
 def make(episode=None):
     ep = episode or single_table_episode()
-    st = FetchStation(episode=ep, scenario=FetchScenario())
+    st = build_fetch_pipeline(episode=ep, scenario=FetchScenario())
     sim = Simulator(st.diagram)
     ctx = sim.get_mutable_context()
     st.diagram.GetInputPort("nav_command").FixValue(ctx, NavCommand())
@@ -25,11 +28,23 @@ def make(episode=None):
 
 
 def arm_state(st, ctx):
-    return st.arm.GetOutputPort("state").Eval(st.arm.GetMyContextFromRoot(ctx))
+    return st.diagram.GetOutputPort("arm_state").Eval(ctx)
 
 
 def nav_state(st, ctx):
-    return st.navigation.GetOutputPort("state").Eval(st.navigation.GetMyContextFromRoot(ctx))
+    return st.diagram.GetOutputPort("nav_state").Eval(ctx)
+
+
+def robot_q(st, ctx) -> np.ndarray:
+    return np.asarray(st.diagram.GetOutputPort("fetch_state").Eval(ctx))[:st.station.fetch_nq]
+
+
+def object_pose(st, ctx, body: str):
+    return st.diagram.GetOutputPort("body_poses").Eval(ctx)[int(st.station.object_bodies[body].index())]
+
+
+def finger_gaps(st, q) -> list[float]:
+    return [float(q[st.kinematics.q_index[n]]) for n in FINGERS]
 
 
 def run_until(sim, st, ctx, done, t_max):
@@ -53,7 +68,7 @@ def test_navigation_plans_around_the_table_and_stops_facing_the_point():
     ok = run_until(sim, st, ctx, lambda: nav_state(st, ctx).result != "", 40.0)
     s = nav_state(st, ctx)
     assert ok and s.success, s.result
-    q = st.robot_q(ctx)
+    q = robot_q(st, ctx)
     assert st.grid.is_free(q[:2])
     assert math.hypot(q[0] - target[0], q[1] - target[1]) < 1.0
     heading = math.atan2(target[1] - q[1], target[0] - q[0])
@@ -67,10 +82,10 @@ def test_pick_lifts_the_object_with_a_contact_grasp():
     ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).result != "", 25.0)
     s = arm_state(st, ctx)
     assert ok and s.success, s.result
-    p = st.object_pose(ctx, "object_0").translation()
+    p = object_pose(st, ctx, "object_0").translation()
     assert p[2] > 0.75 + 0.2  # carried well above the table
-    q = st.robot_q(ctx)
-    assert min(q[13], q[14]) > 0.003  # the fingers are held apart by the object
+    q = robot_q(st, ctx)
+    assert min(finger_gaps(st, q)) > 0.003  # the fingers are held apart by the object
 
 
 @pytest.mark.slow
@@ -85,7 +100,7 @@ def test_pick_then_place_puts_the_object_on_the_other_side_of_the_table():
     ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).seq == 2 and arm_state(st, ctx).result != "", 60.0)
     assert ok and arm_state(st, ctx).success, arm_state(st, ctx).result
     sim.AdvanceTo(ctx.get_time() + 1.0)
-    p = st.object_pose(ctx, "object_0").translation()
+    p = object_pose(st, ctx, "object_0").translation()
     assert math.hypot(p[0] - 2.75, p[1] - 2.25) < 0.03
     assert abs(p[2] - (0.75 + 0.095 / 2)) < 0.01  # standing on the table
 
@@ -126,19 +141,16 @@ def test_place_with_an_empty_gripper_reports_the_drop():
 def perceive_pick(st, ctx, body="object_0", *, yaw_from_perception=True):
     """The dispatcher's pick path: box of the object's visible pixels in the head view
     (as the expert draws it) + head depth -> estimate_grasp -> ArmCommand."""
-    import numpy as np
-
     from skills.fetch.expert import label_box
     from skills.fetch.geometry import estimate_grasp
     from vlm.fetch.owmm_schema import pixels_to_box
 
-    cam_ctx = st.camera.GetMyContextFromRoot(ctx)
-    depth = np.array(st.camera.depth_image_32F_output_port().Eval(cam_ctx).data)[:, :, 0]
-    label = np.array(st.camera.label_image_output_port().Eval(cam_ctx).data)[:, :, 0]
-    (u1, v1, u2, v2), n = label_box(label, int(st.object_bodies[body].index()))
+    depth = np.array(st.diagram.GetOutputPort("head_camera_depth_image").Eval(ctx).data)[:, :, 0]
+    label = np.array(st.diagram.GetOutputPort("head_camera_label_image").Eval(ctx).data)[:, :, 0]
+    (u1, v1, u2, v2), n = label_box(label, int(st.station.object_bodies[body].index()))
     assert n > 100, "the object is not in the head view"
-    K = st.intrinsics
-    q = st.robot_q(ctx)
+    K = st.station.intrinsics
+    q = robot_q(st, ctx)
     g = estimate_grasp(K, st.kinematics.X_WC(q).GetAsMatrix4(), depth, pixels_to_box(u1, v1, u2, v2, K.width, K.height),
                        base_yaw=float(q[2]), robot_xy=(float(q[0]), float(q[1])))
     assert g is not None
@@ -174,16 +186,16 @@ def test_pick_of_a_turned_box_closes_the_fingers_across_its_short_side(yaw_obj):
     assert run_until(sim, st, ctx, in_lift, ctx.get_time() + 20.0)
     # Closed on the two long faces: the tool's closing axis is along the box's short side
     # (its local y) and the box did not turn in the fingers.
-    X_WO = st.object_pose(ctx, "object_0")
-    q = st.robot_q(ctx)
+    X_WO = object_pose(st, ctx, "object_0")
+    q = robot_q(st, ctx)
     c_W = st.kinematics.X_WT(q).rotation().matrix()[:, 1]
     short_W = X_WO.rotation().matrix()[:, 1]
     assert abs(c_W @ short_W) > math.cos(math.radians(8))
     assert abs(math.remainder(X_WO.rotation().ToRollPitchYaw().yaw_angle() - yaw_obj, math.pi / 2)) < 0.08
-    assert min(q[13], q[14]) > 0.015  # 45 mm between the pads
+    assert min(finger_gaps(st, q)) > 0.015  # 45 mm between the pads
     ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).result != "", ctx.get_time() + 20.0)
     assert ok and arm_state(st, ctx).success, arm_state(st, ctx).result
-    assert st.object_pose(ctx, "object_0").translation()[2] > 0.75 + 0.2
+    assert object_pose(st, ctx, "object_0").translation()[2] > 0.75 + 0.2
 
 
 def _bed_beside_sphere_episode():
@@ -222,7 +234,7 @@ def test_pick_of_a_sphere_beside_a_headboard_swings_in_above_it_and_holds_it_at_
     ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).result != "", ctx.get_time() + 30.0)
     s = arm_state(st, ctx)
     assert ok and s.success, s.result
-    assert st.object_pose(ctx, "object_0").translation()[2] > 0.9  # carried over the headboard
+    assert object_pose(st, ctx, "object_0").translation()[2] > 0.9  # carried over the headboard
 
 
 def test_the_approach_is_raised_over_an_obstacle_only_when_it_can_be_cleared():

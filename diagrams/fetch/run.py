@@ -1,13 +1,17 @@
-"""Runs one Fetch episode: builds the station, renders the pose graph, simulates until the
-episode monitor ends it, and writes summary.json, steps.jsonl, frames/, ego/ and (when
-recording) recording.html, also when the run fails part-way.
+"""Runs one Fetch episode: builds the top-level diagram (diagrams/fetch/pipeline.py, which
+renders the pose graph with the station), simulates until the episode monitor ends it, and
+writes summary.json, steps.jsonl, frames/, ego/ and (when recording) recording.html, also
+when the run fails part-way. Results are read from the diagram's exported output ports
+(`flags`, `status`, `action`).
+
+`example_diagram()` is the built diagram of fetch/quick with the expert (for drawing it).
 """
 
 from pathlib import Path
 
 import numpy as np
 
-from diagrams.fetch.station import FetchStation, add_decision_layer
+from diagrams.fetch.pipeline import build_fetch_pipeline
 from scenarios.fetch.homes import Episode
 from scenarios.fetch.schema import FetchScenario
 
@@ -23,16 +27,14 @@ def make_policy(scenario: FetchScenario):
 
 def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_dir: Path | None = None,
                 record: bool = False, log=None, on_decision=None) -> dict:
-    """Builds the station, renders the pose graph, simulates until the monitor ends the
-    episode, and returns the summary. With `out_dir`: writes summary.json, steps.jsonl,
+    """Builds the top-level diagram (which renders the pose graph), simulates until the
+    monitor ends the episode, and returns the summary. With `out_dir`: writes summary.json, steps.jsonl,
     frames/, ego/ and (with `record`) recording.html, also when the run fails part-way."""
     import json
     import time as _time
 
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import EventStatus
-
-    from skills.fetch.pose_graph import render_pose_graph, sample_frame_specs
 
     out_dir = Path(out_dir) if out_dir is not None else None
     steps_log: list[dict] = []
@@ -68,32 +70,30 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
         meshcat = Meshcat()
     policy = policy if policy is not None else make_policy(scenario)
     t_build = _time.time()
-    station = FetchStation(episode=episode, scenario=scenario, meshcat=meshcat,
-                           decision_layer=lambda st, b: add_decision_layer(st, b, policy=policy,
-                                                                           on_decision=on_decision))
-    specs = sample_frame_specs(episode, station.grid, station.place_spot)
-    render_pose_graph(station, specs, station.pose_graph)
+    pipeline = build_fetch_pipeline(episode=episode, scenario=scenario, policy=policy, meshcat=meshcat,
+                                    on_decision=on_decision)
+    diagram, visualizer = pipeline.diagram, pipeline.visualizer
     if out_dir is not None:
         from PIL import Image
 
-        for f in station.pose_graph.frames:
+        for f in pipeline.scene_frames.frames:
             Image.fromarray(f.rgb).save(out_dir / "frames" / f"frame_{f.index}.png")
         (out_dir / "frames" / "frames.json").write_text(json.dumps(
             [{"index": f.index, "kind": f.spec.kind, "base": f.spec.base, "head": f.spec.head,
-              "X_WC": np.round(f.X_WC, 6).tolist()} for f in station.pose_graph.frames], indent=1))
+              "X_WC": np.round(f.X_WC, 6).tolist()} for f in pipeline.scene_frames.frames], indent=1))
     build_time = _time.time() - t_build
-    simulator = Simulator(station.diagram)
+    simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
-    mon_ctx = station.monitor.GetMyContextFromRoot(context)
+    flags_port, status_port, action_port = (diagram.GetOutputPort(n) for n in ("flags", "status", "action"))
 
     def monitor(root_context):
-        flags = station.monitor.GetOutputPort("flags").Eval(mon_ctx)
-        return EventStatus.ReachedTermination(station.monitor, flags.done_reason) if flags.done \
+        flags = flags_port.Eval(root_context)
+        return EventStatus.ReachedTermination(diagram, flags.done_reason) if flags.done \
             else EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)
-    if station.visualizer is not None:
-        station.visualizer.StartRecording(False)
+    if visualizer is not None:
+        visualizer.StartRecording(False)
     error = ""
     t0 = _time.time()
     c0 = _time.process_time()
@@ -107,9 +107,9 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
         wall = _time.time() - t0
         cpu = _time.process_time() - c0
         sim_time = context.get_time()
-        flags = station.monitor.GetOutputPort("flags").Eval(mon_ctx)
-        status = station.dispatcher.GetOutputPort("status").Eval(station.dispatcher.GetMyContextFromRoot(context))
-        last_action = station.agent.GetOutputPort("action").Eval(station.agent.GetMyContextFromRoot(context))
+        flags = flags_port.Eval(context)
+        status = status_port.Eval(context)
+        last_action = action_port.Eval(context)
         summary = {
             "seed": episode.seed, "instruction": episode.instruction,
             "target": episode.target_object.name, "start_receptacle": episode.start_receptacle,
@@ -132,10 +132,21 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
         }
         if out_dir is not None:
             (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
-            if station.visualizer is not None:
-                station.visualizer.StopRecording()
-                station.visualizer.PublishRecording()
+            if visualizer is not None:
+                visualizer.StopRecording()
+                visualizer.PublishRecording()
                 (out_dir / "recording.html").write_text(meshcat.StaticHtml())
         if log is not None:
             log(summary)
     return summary
+
+
+def example_diagram():
+    """The built top-level Diagram of fetch/quick with the expert agent (not simulated), for
+    `app.py diagram fetch` (GetGraphvizString)."""
+    from scenarios.fetch.homes import make_episode, single_table_episode
+    from scenarios.fetch.schema import load_scenario, scenario_path
+
+    scenario = load_scenario(scenario_path("fetch/quick"), overrides={"agent": "expert"})
+    episode = single_table_episode() if scenario.layout == "single_table" else make_episode(scenario.seed)
+    return build_fetch_pipeline(episode=episode, scenario=scenario, policy=make_policy(scenario)).diagram

@@ -103,14 +103,14 @@ def tool_rotation(yaw: float) -> RotationMatrix:
 
 
 class FetchKinematics:
-    """FK / IK on the control plant. Robot q is in JOINTS order (15)."""
+    """FK / IK on the control plant. Robot q is in JOINTS order (one position per joint)."""
 
     def __init__(self, *, plant: MultibodyPlant | None = None):
         self.plant = plant or make_control_plant()
         self.context = self.plant.CreateDefaultContext()
         p = self.plant
         self.q_index = {n: p.GetJointByName(n).position_start() for n in JOINTS}
-        assert [self.q_index[n] for n in JOINTS] == list(range(15)), "unexpected joint order"
+        assert [self.q_index[n] for n in JOINTS] == list(range(len(JOINTS))), "unexpected joint order"
         self.tool = p.GetFrameByName(TOOL_FRAME)
         self.camera = p.GetBodyByName(CAMERA_BODY).body_frame()
 
@@ -154,7 +154,7 @@ class FetchKinematics:
         prog.AddQuadraticErrorCost(W, seed, q)
         best = None
         for attempt in range(3):
-            guess = seed if attempt == 0 else seed + np.random.default_rng(attempt).normal(0, 0.3, 15) * np.diag(W).clip(0, 1)
+            guess = seed if attempt == 0 else seed + np.random.default_rng(attempt).normal(0, 0.3, seed.size) * np.diag(W).clip(0, 1)
             r = Solve(prog, guess)
             if r.is_success():
                 sol = r.GetSolution(q)

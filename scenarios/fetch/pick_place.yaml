@@ -6,8 +6,10 @@ seed: 900000          # test split (seeds 900000..); override with --seed
 agent: expert         # scripted expert reading the ground truth
 max_steps: 20         # decision budget
 max_sim_time: 400.0   # [s]
-time_step: 0.005      # SAP discrete step [s]
+plant:
+  time_step: 0.005    # SAP discrete step [s]
 camera:
   width: 640
   height: 480
-  fov_y_deg: 50.0
+  focal: !FovDegrees
+    y: 50.0

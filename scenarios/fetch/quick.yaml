@@ -8,4 +8,5 @@ max_sim_time: 150.0
 camera:
   width: 320
   height: 240
-  fov_y_deg: 50.0
+  focal: !FovDegrees
+    y: 50.0

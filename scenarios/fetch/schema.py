@@ -8,7 +8,10 @@ scenario dataclasses' field types as real types, not strings.)
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pydrake.common.schema import Transform
 from pydrake.common.yaml import yaml_load_typed
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.sensors import CameraConfig
 
 from common.errors import UserError
 from common.paths import REPO
@@ -18,17 +21,26 @@ SCENARIO_DIR = REPO / "scenarios" / "fetch"
 
 
 # ----------------------------------------------------------------------------------------------
-@dataclass(kw_only=True)
-class CameraConfig:
-    # Image size [px] of the head RGB-D camera (and of the scene frames).
-    width: int = 640
-    height: int = 480
-    # Vertical field of view [deg]; the MJCF's head_camera_rgb has fovy = 50.
-    fov_y_deg: float = 50.0
-    # Clipping and depth range [m].
-    near: float = 0.05
-    far: float = 15.0
-    depth_max: float = 10.0
+# The head camera's mounting frame (scoped name in the plant: Parser scope "fetch", model
+# "fetch"): the MJCF's optical frame (+z forward, +x right, +y down).
+HEAD_CAMERA_FRAME = "fetch::fetch::head_camera_rgb_optical_frame"
+
+
+def default_head_camera() -> CameraConfig:
+    """Drake's CameraConfig for the head RGB-D camera (applied with ApplyCameraConfig):
+    640 x 480, vertical field of view 50 deg (the MJCF's head_camera_rgb fovy), clipping
+    0.05 .. 15 m, depth range 0.05 .. 10 m, the station's VTK renderer "vtk". The images
+    reach the systems through ports; nothing is published over LCM."""
+    return CameraConfig(
+        name="head_camera", width=640, height=480, focal=CameraConfig.FovDegrees(y=50.0),
+        clipping_near=0.05, clipping_far=15.0, z_near=0.05, z_far=10.0,
+        X_PB=Transform(base_frame=HEAD_CAMERA_FRAME), renderer_name="vtk", rgb=True, depth=True, label=True)
+
+
+def default_plant_config() -> MultibodyPlantConfig:
+    """Discrete plant (SAP) at 5 ms with hydroelastic contact and point-contact fallback."""
+    return MultibodyPlantConfig(time_step=0.005, discrete_contact_approximation="sap",
+                                contact_model="hydroelastic_with_fallback")
 
 
 
@@ -68,13 +80,15 @@ class FetchScenario:
     # "generated": a seeded home (scenarios/fetch/homes.make_episode); "single_table": the
     # one-room skill-test scene (a table and a shelf, one mug), for fast smoke runs.
     layout: str = "generated"
-    # Plant discrete time step [s] (SAP).
-    time_step: float = 0.005
+    # The world plant (Drake's MultibodyPlantConfig, applied with AddMultibodyPlant):
+    # discrete time step [s], SAP, hydroelastic contact with point-contact fallback.
+    plant: MultibodyPlantConfig = field(default_factory=default_plant_config)
     # Sample period of the controllers' commands to the plant (desired state, gravity
     # feed-forward) [s].
     control_period: float = 0.01
-    # Head camera.
-    camera: CameraConfig = field(default_factory=CameraConfig)
+    # Head RGB-D camera (Drake's CameraConfig, applied with ApplyCameraConfig); the scene
+    # frames are rendered with it too. YAML: e.g. `camera: {width: 320, height: 240}`.
+    camera: CameraConfig = field(default_factory=default_head_camera)
     # PD gains of every actuated joint.
     gains: FetchGains = field(default_factory=FetchGains)
     # Agent: "expert" (scripted, reads ground truth) or "replay" (replies from `replies`).
@@ -120,8 +134,8 @@ def load_scenario(path: str | Path, *, overrides: dict | None = None) -> FetchSc
         raise UserError(f"{path}: layout must be 'generated' or 'single_table', got {scenario.layout!r}")
     if scenario.agent not in ("expert", "replay"):
         raise UserError(f"{path}: agent must be 'expert' or 'replay', got {scenario.agent!r}")
-    if scenario.time_step <= 0 or scenario.time_step > 0.01:
-        raise UserError(f"{path}: time_step {scenario.time_step} outside (0, 0.01] s")
+    if scenario.plant.time_step <= 0 or scenario.plant.time_step > 0.01:
+        raise UserError(f"{path}: plant.time_step {scenario.plant.time_step} outside (0, 0.01] s")
     if len(scenario.gains.arm_kp) != 7 or len(scenario.gains.arm_kd) != 7:
         raise UserError(f"{path}: gains.arm_kp and gains.arm_kd need 7 entries")
     return scenario

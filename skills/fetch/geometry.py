@@ -32,6 +32,12 @@ class Intrinsics:
         return Intrinsics(width=width, height=height, fx=fy, fy=fy,
                           cx=width / 2.0 - 0.5, cy=height / 2.0 - 0.5)
 
+    @staticmethod
+    def from_camera_info(info) -> Intrinsics:
+        """From a pydrake CameraInfo (e.g. the head camera's, made by its CameraConfig)."""
+        return Intrinsics(width=info.width(), height=info.height(), fx=info.focal_x(), fy=info.focal_y(),
+                          cx=info.center_x(), cy=info.center_y())
+
 
 def project(K: Intrinsics, X_WC: np.ndarray, p_W) -> tuple[float, float, float]:
     """World point -> (u, v, depth z_C). X_WC is a 4x4 homogeneous matrix."""

@@ -3,13 +3,15 @@ six from random navigable poses at least 2 m from those), each with RGB, depth, 
 the camera pose, rendered at episode start with the station's own head camera.
 
 Frames are numbered from 1 in a seeded random order (so the receptacles' frames are not
-always 1 and 2). The frames are large arrays: they live in a `PoseGraph` container that
-systems hold as a constructor member, never in a Context.
+always 1 and 2). The frames are large, read-only arrays in a frozen `PoseGraph`: the
+top-level diagram carries it as data (a ConstantValueSource "scene_frames" feeding the
+agent's and the dispatcher's `scene_frames` inputs). It is immutable, so Drake's copies of
+it (AbstractValue clones) return the same object and cost nothing.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,6 +23,7 @@ from scenarios.fetch.homes import (
     navigable_component,
 )
 from skills.fetch.geometry import head_look_at
+from skills.fetch.types import Immutable
 
 NUM_FRAMES = 8
 MIN_RANDOM_DISTANCE = 2.0  # random frames stand at least this far from the receptacle frames [m]
@@ -39,7 +42,7 @@ class FrameSpec:
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
-class SceneFrame:
+class SceneFrame(Immutable):
     # 1-based frame id, as used by search_scene_frame.
     index: int
     spec: FrameSpec
@@ -51,11 +54,15 @@ class SceneFrame:
     label: np.ndarray
 
 
-@dataclass(kw_only=True)
-class PoseGraph:
-    """Filled once per episode (render_pose_graph) before the simulation starts."""
+@dataclass(frozen=True, kw_only=True, eq=False)
+class PoseGraph(Immutable):
+    """The episode's scene frames, rendered once (render_pose_graph) before the simulation
+    starts; frozen (a tuple of frames with read-only arrays)."""
 
-    frames: list[SceneFrame] = field(default_factory=list)
+    frames: tuple[SceneFrame, ...] = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "frames", tuple(self.frames))
 
     def frame(self, index: int) -> SceneFrame | None:
         if 1 <= index <= len(self.frames):
@@ -137,14 +144,23 @@ def sample_frame_specs(episode: Episode, grid: OccupancyGrid, place_spot) -> lis
     return [specs[i] for i in order]
 
 
-def render_pose_graph(station, specs: list[FrameSpec], pose_graph: PoseGraph) -> PoseGraph:
-    """Renders each frame with the head camera, the robot standing at the frame's pose with
-    the arm tucked (a scratch context; the simulation's context is untouched)."""
-    context = station.diagram.CreateDefaultContext()
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def render_pose_graph(station, specs: list[FrameSpec], *, kinematics) -> PoseGraph:
+    """Renders each frame with the station's head camera (its exported image ports), the
+    robot standing at the frame's pose with the arm tucked, in a scratch context of the
+    station Diagram (before it is composed into the top-level diagram). `kinematics` (a
+    FetchKinematics) gives the camera pose; returns the frozen PoseGraph."""
+    context = station.CreateDefaultContext()
     plant, fetch = station.plant, station.fetch
-    pc = plant.GetMyContextFromRoot(context)
-    cc = station.camera.GetMyContextFromRoot(context)
-    qi = station.kinematics.q_index
+    pc = plant.GetMyMutableContextFromRoot(context)
+    color = station.GetOutputPort("head_camera_color_image")
+    depth_port = station.GetOutputPort("head_camera_depth_image")
+    label_port = station.GetOutputPort("head_camera_label_image")
+    qi = kinematics.q_index
     frames = []
     for k, spec in enumerate(specs, start=1):
         q = plant.GetPositions(pc, fetch).copy()
@@ -154,10 +170,10 @@ def render_pose_graph(station, specs: list[FrameSpec], pose_graph: PoseGraph) ->
         q[qi["torso_lift_joint"]] = spec.torso
         q[qi["head_pan_joint"]], q[qi["head_tilt_joint"]] = spec.head
         plant.SetPositions(pc, fetch, q)
-        rgb = np.array(station.camera.color_image_output_port().Eval(cc).data)[:, :, :3].copy()
-        depth = np.array(station.camera.depth_image_32F_output_port().Eval(cc).data)[:, :, 0].copy()
-        label = np.array(station.camera.label_image_output_port().Eval(cc).data)[:, :, 0].astype(np.int32)
-        X_WC = station.kinematics.X_WC(q).GetAsMatrix4()
-        frames.append(SceneFrame(index=k, spec=spec, X_WC=X_WC, rgb=rgb, depth=depth, label=label))
-    pose_graph.frames = frames
-    return pose_graph
+        rgb = np.array(color.Eval(context).data)[:, :, :3].copy()
+        depth = np.array(depth_port.Eval(context).data)[:, :, 0].copy()
+        label = np.array(label_port.Eval(context).data)[:, :, 0].astype(np.int32)
+        X_WC = kinematics.X_WC(q).GetAsMatrix4()
+        frames.append(SceneFrame(index=k, spec=spec, X_WC=_frozen(X_WC), rgb=_frozen(rgb), depth=_frozen(depth),
+                                 label=_frozen(label)))
+    return PoseGraph(frames=tuple(frames))

@@ -29,32 +29,66 @@ class OwmmAgent(LeafSystem):
         - robot_state
         - world_state
         - status
+        - scene_frames
         output_ports:
         - action
 
-    The camera ports are evaluated (so rendered) only inside the decision event. The
-    policy is a constructor member; `on_decision(observation, action)` is an optional
-    recorder hook.
+    The camera ports are evaluated (so rendered) only inside the decision event.
+    `scene_frames` is the episode's PoseGraph (frozen; in the diagram a ConstantValueSource
+    named "scene_frames"); when it is not connected, the constructor's `pose_graph` is used
+    (standalone tests). The policy is a constructor member; `on_decision(observation,
+    action)` is an optional recorder hook.
     """
 
-    def __init__(self, *, policy, instruction: str, pose_graph: PoseGraph, kinematics: FetchKinematics,
-                 max_steps: int, world_state_size: int, period: float = 0.05, on_decision=None):
+    def __init__(self, *, policy, instruction: str, pose_graph: PoseGraph | None = None,
+                 kinematics: FetchKinematics, max_steps: int, world_state_size: int, period: float = 0.05,
+                 on_decision=None):
         super().__init__()
         self._policy = policy
         self._instruction = instruction
-        self._graph = pose_graph
+        self._graph = pose_graph if pose_graph is not None else PoseGraph()
         self._kin = kinematics
+        self._nq = kinematics.plant.num_positions()
         self._max_steps = max_steps
         self._on_decision = on_decision
         self._state = self.DeclareAbstractState(AbstractValue.Make(AgentAction()))
         self._rgb = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U()))
         self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F()))
         self._label = self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I()))
-        self._robot_state = self.DeclareVectorInputPort("robot_state", 30)
+        self._robot_state = self.DeclareVectorInputPort("robot_state", kinematics.plant.num_multibody_states())
         self._world_state = self.DeclareVectorInputPort("world_state", world_state_size)
         self._status = self.DeclareAbstractInputPort("status", AbstractValue.Make(DispatchStatus()))
-        self.DeclareStateOutputPort("action", self._state)
+        self._scene_frames = self.DeclareAbstractInputPort("scene_frames", AbstractValue.Make(PoseGraph()))
+        self._action = self.DeclareStateOutputPort("action", self._state)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+
+    # -- ports ----------------------------------------------------------------------------
+    def get_color_image_input_port(self):
+        return self._rgb
+
+    def get_depth_image_input_port(self):
+        return self._depth
+
+    def get_label_image_input_port(self):
+        return self._label
+
+    def get_robot_state_input_port(self):
+        return self._robot_state
+
+    def get_world_state_input_port(self):
+        return self._world_state
+
+    def get_status_input_port(self):
+        return self._status
+
+    def get_scene_frames_input_port(self):
+        return self._scene_frames
+
+    def get_action_output_port(self):
+        return self._action
+
+    def _graph_of(self, context) -> PoseGraph:
+        return self._scene_frames.Eval(context) if self._scene_frames.HasValue(context) else self._graph
 
     def _update(self, context, state):
         last: AgentAction = context.get_abstract_state(self._state).get_value()
@@ -67,9 +101,9 @@ class OwmmAgent(LeafSystem):
             rgb=np.asarray(self._rgb.Eval(context).data)[:, :, :3].copy(),
             depth=np.asarray(self._depth.Eval(context).data)[:, :, 0].copy(),
             label=np.asarray(self._label.Eval(context).data)[:, :, 0].copy(),
-            X_WC=self._kin.X_WC(x[:15]).GetAsMatrix4(), robot_q=x[:15].copy(),
+            X_WC=self._kin.X_WC(x[:self._nq]).GetAsMatrix4(), robot_q=x[:self._nq].copy(),
             world_state=np.asarray(self._world_state.Eval(context)).copy(),
-            pose_graph=self._graph, status=status)
+            pose_graph=self._graph_of(context), status=status)
         try:
             reply = self._policy.decide(obs)
         except Exception as e:  # a broken policy is an invalid reply, not a crash

@@ -54,8 +54,8 @@ class FetchArm(LeafSystem):
         - gripper_desired
         - state
 
-    `command` is an ArmCommand; `ik_positions` the differential IK integrator's joint
-    positions (15, JOINTS order). `X_WE_desired` and `use_robot_state` drive the integrator
+    `command` is an ArmCommand; `robot_state` the Fetch state [q; v]; `ik_positions` the
+    differential IK integrator's joint positions (the control plant's q, JOINTS order). `X_WE_desired` and `use_robot_state` drive the integrator
     (tool frame `grip_frame` in the world); `arm_desired` is torso + 7 arm joint targets (8),
     `gripper_desired` the two finger targets. IK for the pre-grasp posture runs in the event
     that accepts a command; outputs read state, time and (in Cartesian phases) the integrator.
@@ -67,21 +67,49 @@ class FetchArm(LeafSystem):
         self._p = params
         self._i8 = [kinematics.q_index[n] for n in ARM8]
         self._if = [kinematics.q_index[n] for n in FINGERS]
+        # Sizes from the control plant (same robot as in the world plant).
+        self._nq = kinematics.plant.num_positions()
         init = ArmState(q_hold=tuple(float(v) for v in initial_q8), gripper=FINGER_OPEN)
         self._state = self.DeclareAbstractState(AbstractValue.Make(init))
         self._command = self.DeclareAbstractInputPort("command", AbstractValue.Make(ArmCommand()))
-        self._robot_state = self.DeclareVectorInputPort("robot_state", 30)
-        self._ik = self.DeclareVectorInputPort("ik_positions", 15)
+        self._robot_state = self.DeclareVectorInputPort("robot_state", kinematics.plant.num_multibody_states())
+        self._ik = self.DeclareVectorInputPort("ik_positions", self._nq)
         st = {self.abstract_state_ticket(self._state), self.time_ticket()}
-        self.DeclareAbstractOutputPort("X_WE_desired", lambda: AbstractValue.Make(RigidTransform()),
-                                       self._calc_X_WE, prerequisites_of_calc=st)
-        self.DeclareAbstractOutputPort("use_robot_state", lambda: AbstractValue.Make(True),
-                                       self._calc_use_robot_state, prerequisites_of_calc=st)
-        self.DeclareVectorOutputPort("arm_desired", 8, self._calc_arm,
-                                     prerequisites_of_calc=st | {self._ik.ticket()})
-        self.DeclareVectorOutputPort("gripper_desired", 2, self._calc_gripper, prerequisites_of_calc=st)
-        self.DeclareStateOutputPort("state", self._state)
+        self._X_WE_desired = self.DeclareAbstractOutputPort(
+            "X_WE_desired", lambda: AbstractValue.Make(RigidTransform()), self._calc_X_WE, prerequisites_of_calc=st)
+        self._use_robot_state = self.DeclareAbstractOutputPort(
+            "use_robot_state", lambda: AbstractValue.Make(True), self._calc_use_robot_state, prerequisites_of_calc=st)
+        self._arm_desired = self.DeclareVectorOutputPort("arm_desired", len(ARM8), self._calc_arm,
+                                                         prerequisites_of_calc=st | {self._ik.ticket()})
+        self._gripper_desired = self.DeclareVectorOutputPort("gripper_desired", len(FINGERS), self._calc_gripper,
+                                                             prerequisites_of_calc=st)
+        self._state_port = self.DeclareStateOutputPort("state", self._state)
         self.DeclarePeriodicUnrestrictedUpdateEvent(params.period, 0.0, self._update)
+
+    # -- ports ----------------------------------------------------------------------------
+    def get_command_input_port(self):
+        return self._command
+
+    def get_robot_state_input_port(self):
+        return self._robot_state
+
+    def get_ik_positions_input_port(self):
+        return self._ik
+
+    def get_X_WE_desired_output_port(self):
+        return self._X_WE_desired
+
+    def get_use_robot_state_output_port(self):
+        return self._use_robot_state
+
+    def get_arm_desired_output_port(self):
+        return self._arm_desired
+
+    def get_gripper_desired_output_port(self):
+        return self._gripper_desired
+
+    def get_state_output_port(self):
+        return self._state_port
 
     # -- events ---------------------------------------------------------------------------
     def _update(self, context, state):
@@ -97,7 +125,7 @@ class FetchArm(LeafSystem):
         return EventStatus.Succeeded()
 
     def _start(self, cmd: ArmCommand, x, t, s: ArmState, context) -> ArmState:
-        q = x[:15]
+        q = x[:self._nq]
         base_yaw = float(q[self._kin.q_index["base_yaw_joint"]])
         yaws = [base_yaw]
         if cmd.kind == "pick" and cmd.yaw is not None:
@@ -154,7 +182,7 @@ class FetchArm(LeafSystem):
             return self._finish(s, x)
         ph = s.plan[index]
         q8 = tuple(float(x[i]) for i in self._i8)
-        p_from = tuple(float(v) for v in self._kin.X_WT(x[:15]).translation())
+        p_from = tuple(float(v) for v in self._kin.X_WT(x[:self._nq]).translation())
         if ph.kind == "joint":
             delta = max(abs(a - b) for a, b in zip(ph.q_to, q8))
             ph = replace(ph, duration=max(self._p.min_joint_time, delta / self._p.joint_speed))
@@ -238,4 +266,4 @@ class FetchArm(LeafSystem):
         if ph is not None and ph.kind == "grip":
             a = _smooth((context.get_time() - s.t_phase) / (0.8 * ph.duration))
             g = s.gripper_from + a * (s.gripper - s.gripper_from)
-        output.SetFromVector(np.full(2, g))
+        output.SetFromVector(np.full(len(FINGERS), g))

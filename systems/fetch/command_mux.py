@@ -27,23 +27,38 @@ class FetchCommandMux(LeafSystem):
 
     def __init__(self):
         super().__init__()
-        self._base = self.DeclareVectorInputPort("base_desired", 6)
-        self._head = self.DeclareVectorInputPort("head_desired", 2)
-        self._arm = self.DeclareVectorInputPort("arm_desired", 8)
-        self._grip = self.DeclareVectorInputPort("gripper_desired", 2)
+        self._base = self.DeclareVectorInputPort("base_desired", 2 * len(BASE))
+        self._head = self.DeclareVectorInputPort("head_desired", len(HEAD))
+        self._arm = self.DeclareVectorInputPort("arm_desired", len(ARM8))
+        self._grip = self.DeclareVectorInputPort("gripper_desired", len(FINGERS))
         index = {n: i for i, n in enumerate(JOINTS)}
         self._ib = [index[n] for n in BASE]
         self._ih = [index[n] for n in HEAD]
         self._ia = [index[n] for n in ARM8]
         self._ig = [index[n] for n in FINGERS]
-        self.DeclareVectorOutputPort("desired_state", 2 * len(JOINTS), self._calc)
+        self._desired_state = self.DeclareVectorOutputPort("desired_state", 2 * len(JOINTS), self._calc)
+
+    def get_base_desired_input_port(self):
+        return self._base
+
+    def get_head_desired_input_port(self):
+        return self._head
+
+    def get_arm_desired_input_port(self):
+        return self._arm
+
+    def get_gripper_desired_input_port(self):
+        return self._grip
+
+    def get_desired_state_output_port(self):
+        return self._desired_state
 
     def _calc(self, context, output: BasicVector):
         n = len(JOINTS)
         x = np.zeros(2 * n)
         b = self._base.Eval(context)
-        x[self._ib] = b[:3]
-        x[[n + i for i in self._ib]] = b[3:]
+        x[self._ib] = b[:len(BASE)]
+        x[[n + i for i in self._ib]] = b[len(BASE):]
         x[self._ih] = self._head.Eval(context)
         x[self._ia] = self._arm.Eval(context)
         x[self._ig] = self._grip.Eval(context)

@@ -73,6 +73,7 @@ class ActionDispatcher(LeafSystem):
         - robot_state
         - nav_state
         - arm_state
+        - scene_frames
         output_ports:
         - nav_command
         - arm_command
@@ -80,14 +81,17 @@ class ActionDispatcher(LeafSystem):
 
     `action` is an AgentAction; `depth_image` the head camera's ImageDepth32F (evaluated,
     so rendered, only when an action that needs it starts); `nav_state` / `arm_state` the
-    skills' state outputs. `status` is a DispatchStatus (history for the agent).
+    skills' state outputs; `scene_frames` the episode's PoseGraph (frozen; when it is not
+    connected, the constructor's `pose_graph` is used). `status` is a DispatchStatus
+    (history for the agent).
     """
 
-    def __init__(self, *, pose_graph: PoseGraph, kinematics: FetchKinematics, intrinsics: Intrinsics,
-                 period: float = 0.02):
+    def __init__(self, *, pose_graph: PoseGraph | None = None, kinematics: FetchKinematics,
+                 intrinsics: Intrinsics, period: float = 0.02):
         super().__init__()
-        self._graph = pose_graph
+        self._graph = pose_graph if pose_graph is not None else PoseGraph()
         self._kin = kinematics
+        self._nq = kinematics.plant.num_positions()
         self._K = intrinsics
         self._status = self.DeclareAbstractState(AbstractValue.Make(DispatchStatus()))
         self._nav = self.DeclareAbstractState(AbstractValue.Make(NavCommand()))
@@ -95,13 +99,45 @@ class ActionDispatcher(LeafSystem):
         self._active = self.DeclareAbstractState(AbstractValue.Make(_Active()))
         self._action = self.DeclareAbstractInputPort("action", AbstractValue.Make(AgentAction()))
         self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F()))
-        self._robot_state = self.DeclareVectorInputPort("robot_state", 30)
+        self._robot_state = self.DeclareVectorInputPort("robot_state", kinematics.plant.num_multibody_states())
         self._nav_state = self.DeclareAbstractInputPort("nav_state", AbstractValue.Make(NavState()))
         self._arm_state = self.DeclareAbstractInputPort("arm_state", AbstractValue.Make(ArmState()))
-        self.DeclareStateOutputPort("nav_command", self._nav)
-        self.DeclareStateOutputPort("arm_command", self._arm)
-        self.DeclareStateOutputPort("status", self._status)
+        self._scene_frames = self.DeclareAbstractInputPort("scene_frames", AbstractValue.Make(PoseGraph()))
+        self._nav_command = self.DeclareStateOutputPort("nav_command", self._nav)
+        self._arm_command = self.DeclareStateOutputPort("arm_command", self._arm)
+        self._status_port = self.DeclareStateOutputPort("status", self._status)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+
+    # -- ports ----------------------------------------------------------------------------
+    def get_action_input_port(self):
+        return self._action
+
+    def get_depth_image_input_port(self):
+        return self._depth
+
+    def get_robot_state_input_port(self):
+        return self._robot_state
+
+    def get_nav_state_input_port(self):
+        return self._nav_state
+
+    def get_arm_state_input_port(self):
+        return self._arm_state
+
+    def get_scene_frames_input_port(self):
+        return self._scene_frames
+
+    def get_nav_command_output_port(self):
+        return self._nav_command
+
+    def get_arm_command_output_port(self):
+        return self._arm_command
+
+    def get_status_output_port(self):
+        return self._status_port
+
+    def _graph_of(self, context) -> PoseGraph:
+        return self._scene_frames.Eval(context) if self._scene_frames.HasValue(context) else self._graph
 
     def _update(self, context, state):
         status: DispatchStatus = context.get_abstract_state(self._status).get_value()
@@ -131,7 +167,7 @@ class ActionDispatcher(LeafSystem):
 
     def _ego(self, context):
         x = np.asarray(self._robot_state.Eval(context))
-        X_WC = self._kin.X_WC(x[:15]).GetAsMatrix4()
+        X_WC = self._kin.X_WC(x[:self._nq]).GetAsMatrix4()
         depth = np.asarray(self._depth.Eval(context).data)[:, :, 0]
         return X_WC, depth
 
@@ -145,7 +181,7 @@ class ActionDispatcher(LeafSystem):
             return
         key = p.key()
         if p.action == "search_scene_frame":
-            frame = self._graph.frame(p.frame)
+            frame = self._graph_of(context).frame(p.frame)
             if frame is None:
                 self._finish(state, status, action.seq, text, key, f"failed: there is no scene frame {p.frame}")
                 return
@@ -154,7 +190,7 @@ class ActionDispatcher(LeafSystem):
                          reference_frame=p.frame)
             return
         if p.action == "nav_to_point":
-            frame = self._graph.frame(status.reference_frame) if status.reference_frame else None
+            frame = self._graph_of(context).frame(status.reference_frame) if status.reference_frame else None
             if frame is not None:
                 X_WC, depth, where = frame.X_WC, frame.depth, f"scene frame {frame.index}"
             else:

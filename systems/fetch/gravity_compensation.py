@@ -27,12 +27,19 @@ class FetchGravityCompensation(LeafSystem):
         self._plant = plant or make_control_plant()
         self._context = self._plant.CreateDefaultContext()
         self._B = self._plant.MakeActuationMatrix()
-        self._state = self.DeclareVectorInputPort("robot_state", 30)
-        self.DeclareVectorOutputPort("actuation", self._B.shape[1], self._calc,
-                                     prerequisites_of_calc={self._state.ticket()})
+        self._nq = self._plant.num_positions()
+        self._state = self.DeclareVectorInputPort("robot_state", self._plant.num_multibody_states())
+        self._actuation = self.DeclareVectorOutputPort("actuation", self._B.shape[1], self._calc,
+                                                       prerequisites_of_calc={self._state.ticket()})
+
+    def get_robot_state_input_port(self):
+        return self._state
+
+    def get_actuation_output_port(self):
+        return self._actuation
 
     def _calc(self, context, output: BasicVector):
         x = self._state.Eval(context)
-        self._plant.SetPositions(self._context, x[:15])
+        self._plant.SetPositions(self._context, x[:self._nq])
         tau_g = self._plant.CalcGravityGeneralizedForces(self._context)
         output.SetFromVector(-self._B.T @ tau_g)

@@ -73,8 +73,21 @@ class EpisodeMonitor(LeafSystem):
         self._world = self.DeclareVectorInputPort("world_state", world_state_size)
         self._status = self.DeclareAbstractInputPort("status", AbstractValue.Make(DispatchStatus()))
         self._action = self.DeclareAbstractInputPort("action", AbstractValue.Make(AgentAction()))
-        self.DeclareStateOutputPort("flags", self._flags)
+        self._flags_port = self.DeclareStateOutputPort("flags", self._flags)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+
+    # -- ports ----------------------------------------------------------------------------
+    def get_world_state_input_port(self):
+        return self._world
+
+    def get_status_input_port(self):
+        return self._status
+
+    def get_action_input_port(self):
+        return self._action
+
+    def get_flags_output_port(self):
+        return self._flags_port
 
     def evaluate(self, world_state, status: DispatchStatus, action: AgentAction, flags: StageFlags,
                  time: float, placed_at: float) -> tuple[StageFlags, float]:

@@ -11,6 +11,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
+from models.fetch.robot import BASE, HEAD, JOINTS
 from skills.fetch.geometry import head_look_at
 from skills.fetch.navigation import (
     GridPlanner,
@@ -36,29 +37,49 @@ class FetchNavigation(LeafSystem):
         - head_desired
         - state
 
-    `command` is a NavCommand (abstract); `robot_state` the Fetch state [q; v] (15 + 15).
+    `command` is a NavCommand (abstract); `robot_state` the Fetch state [q; v] (the plant's
+    `fetch_state`, `robot_state_size` entries; by default two per joint of JOINTS).
     `base_desired` is [x, y, yaw, vx, vy, vyaw] for the base PD actuators; `head_desired`
     [pan, tilt]. Planning happens in a periodic unrestricted update when a command with a
     new seq arrives; the outputs read state (and time) only.
     """
 
-    def __init__(self, *, planner: GridPlanner, params: NavParams, initial_pose, robot_q_index: dict):
+    def __init__(self, *, planner: GridPlanner, params: NavParams, initial_pose, robot_q_index: dict,
+                 robot_state_size: int | None = None):
         super().__init__()
         self._planner = planner
         self._p = params
         self._iq = robot_q_index  # joint name -> index in robot q
-        self._nq = 15
+        # [q; v] with one dof per joint (the station passes the plant's size).
+        nx = robot_state_size if robot_state_size is not None else 2 * len(JOINTS)
         init = NavState(hold=tuple(float(v) for v in initial_pose),
                         head_final=(0.0, params.driving_tilt), head_driving=(0.0, params.driving_tilt))
         self._state = self.DeclareAbstractState(AbstractValue.Make(init))
         self._command = self.DeclareAbstractInputPort("command", AbstractValue.Make(NavCommand()))
-        self._robot_state = self.DeclareVectorInputPort("robot_state", 30)
-        self.DeclareVectorOutputPort("base_desired", 6, self._calc_base,
-                                     prerequisites_of_calc={self.abstract_state_ticket(self._state), self.time_ticket()})
-        self.DeclareVectorOutputPort("head_desired", 2, self._calc_head,
-                                     prerequisites_of_calc={self.abstract_state_ticket(self._state), self.time_ticket()})
-        self.DeclareStateOutputPort("state", self._state)
+        self._robot_state = self.DeclareVectorInputPort("robot_state", nx)
+        st = {self.abstract_state_ticket(self._state), self.time_ticket()}
+        self._base_desired = self.DeclareVectorOutputPort("base_desired", 2 * len(BASE), self._calc_base,
+                                                          prerequisites_of_calc=st)
+        self._head_desired = self.DeclareVectorOutputPort("head_desired", len(HEAD), self._calc_head,
+                                                          prerequisites_of_calc=st)
+        self._state_port = self.DeclareStateOutputPort("state", self._state)
         self.DeclarePeriodicUnrestrictedUpdateEvent(params.period, 0.0, self._update)
+
+    # -- ports ----------------------------------------------------------------------------
+    def get_command_input_port(self):
+        return self._command
+
+    def get_robot_state_input_port(self):
+        return self._robot_state
+
+    def get_base_desired_output_port(self):
+        return self._base_desired
+
+    def get_head_desired_output_port(self):
+        return self._head_desired
+
+    def get_state_output_port(self):
+        return self._state_port
 
     def _base_q(self, x):
         return np.array([x[self._iq["base_x_joint"]], x[self._iq["base_y_joint"]], x[self._iq["base_yaw_joint"]]])

@@ -1,0 +1,75 @@
+"""The Fetch station Diagram: the ports it exports (the names the pipeline connects to), their
+sizes (from the plant), the head camera built from Drake's CameraConfig, and the top-level
+diagram's exported ports."""
+from __future__ import annotations
+
+import pytest
+from pydrake.systems.framework import PortDataType
+from pydrake.systems.sensors import CameraConfig
+
+from diagrams.fetch.pipeline import build_fetch_pipeline
+from diagrams.fetch.station import INPUTS, OUTPUTS, FetchStation
+from scenarios.fetch.homes import single_table_episode
+from scenarios.fetch.schema import FetchScenario
+from skills.fetch.policies import ReplayPolicy
+
+
+def small_scenario():
+    sc = FetchScenario()
+    sc.camera.width, sc.camera.height = 64, 48
+    return sc
+
+
+@pytest.fixture(scope="module")
+def station():
+    return FetchStation(episode=single_table_episode(), scenario=small_scenario())
+
+
+def names(ports):
+    return [p.get_name() for p in ports]
+
+
+def test_the_station_exports_the_ports_the_pipeline_uses(station):
+    assert station.get_name() == "fetch_station"
+    assert names(station.get_input_port(i) for i in range(station.num_input_ports())) == list(INPUTS)
+    assert names(station.get_output_port(i) for i in range(station.num_output_ports())) == list(OUTPUTS)
+    assert set(INPUTS) == {"fetch_desired_state"}
+    assert {"fetch_state", "world_state", "head_camera_color_image", "head_camera_depth_image",
+            "head_camera_label_image", "body_poses", "contact_results", "query_object"} <= set(OUTPUTS)
+
+
+def test_the_station_port_sizes_come_from_the_plant(station):
+    plant, fetch = station.plant, station.fetch
+    assert station.GetInputPort("fetch_desired_state").size() == plant.get_desired_state_input_port(fetch).size()
+    assert station.GetOutputPort("fetch_state").size() == plant.num_multibody_states(fetch) == station.fetch_state_size
+    assert station.GetOutputPort("world_state").size() == plant.num_multibody_states() == station.world_state_size
+    assert station.fetch_nq == plant.num_positions(fetch)
+    assert station.fetch_num_actuators == plant.get_actuation_input_port(fetch).size()
+    for name in ("head_camera_color_image", "head_camera_depth_image", "head_camera_label_image", "body_poses",
+                 "contact_results", "query_object"):
+        assert station.GetOutputPort(name).get_data_type() == PortDataType.kAbstractValued
+
+
+def test_the_head_camera_is_drakes_camera_config_applied(station):
+    assert isinstance(station.scenario.camera, CameraConfig)
+    context = station.CreateDefaultContext()
+    image = station.GetOutputPort("head_camera_depth_image").Eval(context)
+    assert (image.width(), image.height()) == (64, 48)
+    K = station.intrinsics
+    info = station.camera.default_depth_render_camera().core().intrinsics()
+    assert (K.width, K.height, K.fx, K.cx) == (64, 48, info.focal_x(), info.center_x())
+    # Images travel by port only: no LCM image publishers in the station.
+    assert not [s for s in station.GetSystems() if "Lcm" in type(s).__name__]
+
+
+def test_the_pipeline_exports_its_results_and_without_an_agent_the_skill_commands():
+    sc = small_scenario()
+    with_agent = build_fetch_pipeline(episode=single_table_episode(), scenario=sc, policy=ReplayPolicy([])).diagram
+    assert with_agent.get_name() == "fetch_home"
+    outputs = names(with_agent.get_output_port(i) for i in range(with_agent.num_output_ports()))
+    assert {"flags", "status", "action", "fetch_state", "body_poses"} <= set(outputs)
+    assert with_agent.num_input_ports() == 0
+    skills = build_fetch_pipeline(episode=single_table_episode(), scenario=sc).diagram
+    assert names(skills.get_input_port(i) for i in range(skills.num_input_ports())) == ["nav_command", "arm_command"]
+    outputs = names(skills.get_output_port(i) for i in range(skills.num_output_ports()))
+    assert {"nav_state", "arm_state", "fetch_state"} <= set(outputs) and "flags" not in outputs
