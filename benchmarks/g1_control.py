@@ -19,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from diagrams.g1.run import run_instance
-from diagrams.g1.station import ParameterSource
+from diagrams.g1.pipeline import ParameterSource
 from scenarios.g1.outcomes import active_arms
 from scenarios.g1.schema import load_scenario, sample_instance
 

@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 from diagrams.g1.run import run_instance
-from diagrams.g1.station import ParameterSource
+from diagrams.g1.pipeline import ParameterSource
 from models.g1.config import load_station_config
 from scenarios.g1.schema import list_scenarios, load_scenario, sample_instance
 
@@ -35,10 +35,10 @@ def main() -> int:
     args = parser.parse_args()
     cfg = load_station_config()
     if args.time_step:
-        cfg["plant"]["time_step"] = args.time_step
+        cfg.plant.time_step = args.time_step  # a fresh config, changed in place
     rows = []
-    print(f"plant step {cfg['plant']['time_step'] * 1e3:.0f} ms, camera {cfg['camera']['width']}x"
-          f"{cfg['camera']['height']} at {cfg['camera']['rate_hz']:g} Hz, {os.cpu_count()} cores, "
+    print(f"plant step {cfg.plant.time_step * 1e3:.0f} ms, camera {cfg.camera.width}x"
+          f"{cfg.camera.height} at {cfg.camera.fps:g} Hz, {os.cpu_count()} cores, "
           f"{platform.processor() or platform.machine()}")
     print(f"| scenario | sim time [s] | wall time [s] (median of {args.repeats}) | real-time factor (median) | min | max "
           f"| outcome checks met |")
@@ -67,7 +67,7 @@ def main() -> int:
     worst = min(r["real_time_factor_median"] for r in rows)
     print(f"median over scenarios: {overall:.2f} (goal >= 2); slowest scenario {worst:.2f}")
     if args.out:
-        args.out.write_text(json.dumps({"time_step": cfg["plant"]["time_step"], "rows": rows,
+        args.out.write_text(json.dumps({"time_step": cfg.plant.time_step, "rows": rows,
                                         "median_real_time_factor": overall}, indent=2) + "\n")
     return 0
 

@@ -13,8 +13,8 @@ from pydrake.math import RigidTransform
 import app
 from common.errors import UserError
 from common.types import ArmParameters, ControlParameters
+from diagrams.g1.pipeline import build_g1_pipeline, initialize_context, motion_plans
 from diagrams.g1.run import head_camera_image, label_image, run_instance
-from diagrams.g1.station import build_g1_station
 from models.g1.config import load_station_config
 from models.g1.robot import arm_joint_names, make_control_plant
 from scenarios.g1.schema import (
@@ -72,10 +72,10 @@ def test_wrist_forward_kinematics_matches_pinocchio_on_the_original_urdf():
     assert worst < 1e-3
 
 
-def _task_objects_visible(station, context, min_pixels=80):
-    labels = label_image(station, context)
+def _task_objects_visible(pipeline, context, min_pixels=80):
+    labels = label_image(pipeline, context)
     return {name: int((labels == int(body.index())).sum()) >= min_pixels
-            for name, body in station.object_bodies.items()}
+            for name, body in pipeline.station.objects.items()}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -84,22 +84,21 @@ def test_scenario_builds_simulates_and_head_camera_sees_its_objects(name):
     result = run_instance(sample_instance(scenario), name=name)
     assert result.summary["status"] == "ok", result.summary.get("error")
     assert result.summary["sim_time"] == pytest.approx(0.2)
-    context = result.station.diagram.CreateDefaultContext()
-    result.station.initialize_context(context)
-    visible = _task_objects_visible(result.station, context)
+    context = result.pipeline.diagram.CreateDefaultContext()  # the plant's defaults: the initial state
+    visible = _task_objects_visible(result.pipeline, context)
     assert all(visible.values()), visible
 
 
 def test_camera_sees_the_simulated_state_through_the_render_world():
-    station = build_g1_station(sample_instance(load_scenario("g1/grasp_lift"), nominal=True))
-    context = station.diagram.CreateDefaultContext()
-    station.initialize_context(context)
-    body = station.object_bodies["wooden_block"]
-    before = np.argwhere(label_image(station, context) == int(body.index())).mean(axis=0)
-    plant_context = station.plant.GetMyMutableContextFromRoot(context)
-    X = station.plant.GetFreeBodyPose(plant_context, body)
-    station.plant.SetFreeBodyPose(plant_context, body, RigidTransform(X.rotation(), X.translation() + [0, 0.1, 0]))
-    after = np.argwhere(label_image(station, context) == int(body.index())).mean(axis=0)
+    pipeline = build_g1_pipeline(sample_instance(load_scenario("g1/grasp_lift"), nominal=True))
+    context = pipeline.diagram.CreateDefaultContext()
+    plant = pipeline.station.plant
+    body = pipeline.station.objects["wooden_block"]
+    before = np.argwhere(label_image(pipeline, context) == int(body.index())).mean(axis=0)
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    X = plant.GetFreeBodyPose(plant_context, body)
+    plant.SetFreeBodyPose(plant_context, body, RigidTransform(X.rotation(), X.translation() + [0, 0.1, 0]))
+    after = np.argwhere(label_image(pipeline, context) == int(body.index())).mean(axis=0)
     # +y in world is to the image's left (the camera looks along +x): the block's column falls.
     assert before[1] - after[1] > 40
 
@@ -109,14 +108,13 @@ def test_idle_hands_start_clear_of_the_table(name):
     scenario = load_scenario(name)
     idle = [side for side in ("left", "right") if not scenario.arm(side).waypoints]
     for seed in (scenario.seed, scenario.seed + 1):
-        station = build_g1_station(sample_instance(scenario, seed), camera=False)
-        context = station.diagram.CreateDefaultContext()
-        station.initialize_context(context)
-        sg = station.scene_graph
-        query = sg.get_query_output_port().Eval(sg.GetMyContextFromRoot(context))
+        pipeline = build_g1_pipeline(sample_instance(scenario, seed), camera=False)
+        context = pipeline.diagram.CreateDefaultContext()
+        query = pipeline.diagram.GetOutputPort("query_object").Eval(context)
         inspector = query.inspector()
         for pair in query.ComputeSignedDistancePairwiseClosestPoints(0.03):
-            names = [station.plant.GetBodyFromFrameId(inspector.GetFrameId(g)).name() for g in (pair.id_A, pair.id_B)]
+            names = [pipeline.station.plant.GetBodyFromFrameId(inspector.GetFrameId(g)).name()
+                     for g in (pair.id_A, pair.id_B)]
             if "table" in names:
                 other = next(n for n in names if n != "table")
                 assert other.split("_")[0] not in idle, f"{name} seed {seed}: {other} {pair.distance:.3f} m above the table"
@@ -128,8 +126,9 @@ def test_waypoints_that_turn_with_the_frame_follow_the_objects_yaw():
     instance = sample_instance(scenario, 4)
     yaw = instance.object_offsets["wooden_block"][1][2]
     assert abs(yaw) > 0.1
-    station = build_g1_station(instance, camera=False)
-    plan = station.hand_motion._plans["right"]
+    station = build_g1_pipeline(instance, camera=False).station
+    plan = motion_plans(instance, X_WT=RigidTransform(load_station_config().table_xyz), X_WO=station.X_WO,
+                        X_WH=station.X_WH)["right"]
     X_WO = station.X_WO["wooden_block"]
     grasp = plan.poses[3]  # t = 2.5: the hand point at the block's centre + 1.2 cm
     assert RollPitchYaw(grasp.rotation()).yaw_angle() == pytest.approx(yaw, abs=1e-9)
@@ -142,10 +141,9 @@ def test_waypoints_that_turn_with_the_frame_follow_the_objects_yaw():
 def test_head_camera_image_differs_between_scenes():
     images = []
     for name in ("g1/grasp_lift", "g1/apply_pressure"):
-        station = build_g1_station(sample_instance(load_scenario(name), nominal=True))
-        context = station.diagram.CreateDefaultContext()
-        station.initialize_context(context)
-        images.append(head_camera_image(station, context).astype(float))
+        pipeline = build_g1_pipeline(sample_instance(load_scenario(name), nominal=True))
+        context = pipeline.diagram.CreateDefaultContext()
+        images.append(head_camera_image(pipeline, context).astype(float))
     assert images[0].shape == (480, 640, 3)
     assert np.abs(images[0] - images[1]).mean() > 5.0
 
@@ -278,3 +276,88 @@ def test_run_reads_the_task_from_the_head_camera_by_default(tmp_path):
     assert summary["task_inference"]["trace"], "the question trace is kept"
     assert summary["control_parameters"]["impedance_id"] == "pick_tomato"
     assert summary["control_parameters"]["gripper_id"] == "tomato"
+
+
+def test_station_exports_the_ports_the_pipeline_uses_sized_from_the_plant():
+    from diagrams.g1.station import build_g1_station
+    cfg = load_station_config()
+    station = build_g1_station(sample_instance(load_scenario("g1/grasp_lift"), nominal=True), cfg=cfg)
+    diagram, plant, g1 = station.diagram, station.plant, station.g1
+    assert diagram.get_name() == "g1_station"
+    assert [diagram.get_input_port(i).get_name() for i in range(diagram.num_input_ports())] == ["desired_state"]
+    assert diagram.GetInputPort("desired_state").size() == plant.get_desired_state_input_port(g1).size()
+    assert diagram.GetInputPort("desired_state").size() == 2 * plant.num_actuators(g1)
+    assert diagram.GetOutputPort("robot_state").size() == plant.num_positions(g1) + plant.num_velocities(g1)
+    assert diagram.GetOutputPort("net_actuation").size() == plant.num_actuators(g1)
+    for name in ("body_poses", "contact_results", "query_object", "head_camera_rgb", "head_camera_depth",
+                 "perception_image", "perception_label_image"):
+        assert diagram.HasOutputPort(name), name
+    context = diagram.CreateDefaultContext()
+    # A fresh context is the instance's initial state (the plant's defaults).
+    assert np.array_equal(diagram.GetOutputPort("robot_state").Eval(context)[:plant.num_positions(g1)],
+                          station.control.q0)
+    poses = diagram.GetOutputPort("body_poses").Eval(context)
+    X = poses[int(station.objects["wooden_block"].index())]
+    assert np.allclose(X.GetAsMatrix4(), station.X_WO["wooden_block"].GetAsMatrix4(), atol=1e-12)
+    image = diagram.GetOutputPort("perception_image").Eval(context)
+    assert (image.width(), image.height()) == (cfg.camera.width, cfg.camera.height)
+    without = build_g1_station(sample_instance(load_scenario("g1/grasp_lift"), nominal=True), cfg=cfg, camera=False)
+    assert not without.diagram.HasOutputPort("head_camera_rgb")
+
+
+def test_pipeline_outputs_evaluate_on_a_default_context():
+    from diagrams.g1.pipeline import ParameterSource
+    instance = sample_instance(load_scenario("g1/grasp_lift"))
+    pipeline = build_g1_pipeline(instance, source=ParameterSource(label="grasp the wooden block and lift it"))
+    diagram = pipeline.diagram
+    assert diagram.get_name() == "g1_tabletop" and diagram.num_input_ports() == 0
+    names = {diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())}
+    assert names == {"control_parameters", "task_inference", "telemetry", "robot_state", "body_poses",
+                     "contact_results", "query_object", "head_camera_rgb", "perception_image",
+                     "perception_label_image"}
+    context = diagram.CreateDefaultContext()
+    initialize_context(pipeline, context)
+    assert diagram.GetOutputPort("task_inference").Eval(context).label == "grasp the wooden block and lift it"
+    assert isinstance(diagram.GetOutputPort("control_parameters").Eval(context), ControlParameters)
+    row = diagram.GetOutputPort("telemetry").Eval(context)
+    assert len(row) == len(pipeline.telemetry_columns) and np.all(np.isfinite(row))
+    c = dict(zip(pipeline.telemetry_columns, row))
+    X_WH = pipeline.station.X_WH["right_hand"].translation()
+    assert [c[f"right_act_{a}"] for a in "xyz"] == pytest.approx(X_WH, abs=1e-9)
+    assert head_camera_image(pipeline, context).shape == (480, 640, 3)
+    # Without a camera or retrieval: constant parameters, no camera ports, no task_inference.
+    bare = build_g1_pipeline(instance, camera=False).diagram
+    assert not bare.HasOutputPort("task_inference") and not bare.HasOutputPort("perception_image")
+    params = bare.GetOutputPort("control_parameters").Eval(bare.CreateDefaultContext())
+    assert params.right.K == tuple(load_station_config().control.default_K)
+
+
+@pytest.mark.parametrize("old, new, field", [
+    ("diff_ik_period: 0.02", "diff_ik_period: fast", "control.diff_ik_period"),
+    ("  posture_gain: 0.05", "  posture_gian: 0.05", "control.posture_gian"),
+    ("  - {prefix: waist, kp: 400.0, kd: 20.0}", "  - {prefix: waist, kp: x, kd: 20.0}", "pd_gains[0].kp"),
+    ("  time_step: 0.01", "  time_step: [0.01]", "plant.time_step"),
+    ("  fps: 1.0 ", "  fps: fast ", "camera.fps"),
+    ("  time_step: 0.01", "  time_stepp: 0.01", "time_stepp"),
+    ("  observer_gain: 50.0", "", "impedance.observer_gain"),
+    ("table_xyz: [0.55, 0.0, 0.78]", "table_xyz: [0.55, 0.0, 0.78", "line"),
+])
+def test_bad_station_config_gives_one_line_naming_file_and_field(tmp_path, old, new, field):
+    from models.g1.config import STATION_CONFIG
+    text = STATION_CONFIG.read_text()
+    assert old in text
+    path = tmp_path / "bad_station.yaml"
+    path.write_text(text.replace(old, new))
+    with pytest.raises(UserError) as e:
+        load_station_config(path)
+    message = str(e.value)
+    assert "\n" not in message and "bad_station.yaml" in message and field in message, message
+
+
+@pytest.mark.slow
+def test_example_diagram_is_the_default_perception_pipeline():
+    from diagrams.g1.run import example_diagram
+    diagram = example_diagram()
+    assert diagram.get_name() == "g1_tabletop"
+    dot = diagram.GetGraphvizString(max_depth=1)
+    assert "g1_station" in dot and "diff_ik" in dot and "telemetry" in dot

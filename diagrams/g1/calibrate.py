@@ -17,7 +17,7 @@ from pathlib import Path
 
 from common.envelope import D_MAX, K_MAX
 from diagrams.g1.run import run_instance
-from diagrams.g1.station import ParameterSource
+from diagrams.g1.pipeline import ParameterSource
 from scenarios.g1.outcomes import active_arms
 from scenarios.g1.schema import load_scenario, sample_instance, with_overrides
 

@@ -59,7 +59,7 @@ def run_g1(args) -> int:
     from diagrams.g1.run import run_scenario
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration must be > 0, got {args.duration}")
-    from diagrams.g1.station import ParameterSource, default_control_parameters
+    from diagrams.g1.pipeline import ParameterSource, default_control_parameters
     from models.g1.config import load_station_config
     record = Path(args.record) if args.record else None
     base = default_control_parameters(load_station_config())
@@ -98,12 +98,14 @@ def run_g1(args) -> int:
 
 
 def ground_truth(instance, station) -> dict:
+    """The instance's task and object poses (`station`: the G1Station it was built into)."""
     gt = instance.scenario.ground_truth
+    fixed = {o.name for o in instance.scenario.objects if o.fixed}
     objects = []
     for name, X in station.X_WO.items():
         objects.append({"name": name, "xyz": [round(float(v), 5) for v in X.translation()],
                         "quaternion_wxyz": [round(float(v), 6) for v in X.rotation().ToQuaternion().wxyz()],
-                        "fixed": name not in station.free_objects})
+                        "fixed": name in fixed})
     return {"task_label": gt.task_label, "impedance_id": gt.impedance_id, "gripper_id": gt.gripper_id,
             "seed": instance.seed, "objects": objects}
 
@@ -111,15 +113,14 @@ def ground_truth(instance, station) -> dict:
 def render_instance(name: str, seed: int | None, out: Path) -> dict:
     """Renders the head camera for the randomized instance; writes out (PNG) and its
     ground truth beside it (same name, .json). Returns the ground truth."""
+    from diagrams.g1.pipeline import build_g1_pipeline
     from diagrams.g1.run import head_camera_image
-    from diagrams.g1.station import build_g1_station
     instance = sample_instance(load_scenario(name), seed)
-    station = build_g1_station(instance)
-    context = station.diagram.CreateDefaultContext()
-    station.initialize_context(context)
+    pipeline = build_g1_pipeline(instance)
+    context = pipeline.diagram.CreateDefaultContext()  # the plant's defaults: the instance's state
     out.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(head_camera_image(station, context)).save(out)
-    truth = {"scenario": name, **ground_truth(instance, station)}
+    Image.fromarray(head_camera_image(pipeline, context)).save(out)
+    truth = {"scenario": name, **ground_truth(instance, pipeline.station)}
     out.with_suffix(".json").write_text(json.dumps(truth, indent=2) + "\n")
     return truth
 

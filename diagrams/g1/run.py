@@ -24,7 +24,9 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 
 from common.types import ARMS
-from diagrams.g1.station import G1Station, build_g1_station
+from diagrams.g1.pipeline import G1Pipeline, ParameterSource, build_g1_pipeline, initialize_context
+from diagrams.g1.station import MESHCAT_PUBLISH_PERIOD
+from models.g1.config import G1StationConfig
 from scenarios.g1.outcomes import active_arms, all_arm_metrics, evaluate_outcomes
 from scenarios.g1.schema import Instance, load_scenario, sample_instance, with_overrides
 
@@ -51,23 +53,23 @@ def quiet_native_stdout():
         os.close(devnull)
 
 
-def head_camera_image(station: G1Station, root_context) -> np.ndarray:
-    """RGB image (H x W x 3, uint8) of the head camera in `root_context`'s state."""
-    sensor = station.camera.sensor()
-    image = sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(root_context))
+def head_camera_image(pipeline: G1Pipeline, root_context) -> np.ndarray:
+    """RGB image (H x W x 3, uint8) of the head camera in `root_context`'s state (the
+    diagram's `perception_image` port, rendered when evaluated)."""
+    image = pipeline.diagram.GetOutputPort("perception_image").Eval(root_context)
     return np.array(image.data[:, :, :3], copy=True)
 
 
-def label_image(station: G1Station, root_context) -> np.ndarray:
-    sensor = station.camera.sensor()
-    image = sensor.label_image_output_port().Eval(sensor.GetMyContextFromRoot(root_context))
+def label_image(pipeline: G1Pipeline, root_context) -> np.ndarray:
+    """Render labels (H x W) of the same view (`perception_label_image`)."""
+    image = pipeline.diagram.GetOutputPort("perception_label_image").Eval(root_context)
     return np.array(image.data[:, :, 0], copy=True)
 
 
-def timeseries(station: G1Station, root_context) -> tuple[list[str], np.ndarray]:
-    """(columns, rows) with time first."""
-    log_ = station.logger.FindLog(root_context)
-    cols = ["time"] + station.telemetry.columns()
+def timeseries(pipeline: G1Pipeline, root_context) -> tuple[list[str], np.ndarray]:
+    """(columns, rows) with time first, from the telemetry logger."""
+    log_ = pipeline.logger.FindLog(root_context)
+    cols = ["time"] + list(pipeline.telemetry_columns)
     if log_.num_samples() == 0:
         return cols, np.zeros((0, len(cols)))
     return cols, np.column_stack([log_.sample_times(), log_.data().T])
@@ -144,43 +146,41 @@ def write_csv(path: Path, cols: list[str], rows: np.ndarray) -> None:
 
 @dataclass
 class RunResult:
-    summary: dict       # what summary.json holds
-    station: G1Station
-    context: object     # the simulator's root context at the end
-    columns: list       # timeseries columns (time first)
-    rows: np.ndarray    # timeseries samples
+    summary: dict         # what summary.json holds
+    pipeline: G1Pipeline  # the built diagram
+    context: object       # the simulator's root context at the end
+    columns: list         # timeseries columns (time first)
+    rows: np.ndarray      # timeseries samples
 
 
-def selection_summary(station: G1Station, context) -> dict:
-    """What perception and retrieval chose (the values the controller ran with)."""
-    out = {}
-    params = station.params_port.Eval(station.params_port.get_system().GetMyContextFromRoot(context))
-    out["control_parameters"] = dataclasses.asdict(params)
-    for key in ("vlm", "rag_selector"):
-        system = station.perception.get(key)
-        if key == "rag_selector" and system is not None:
-            port = system.get_task_inference_input_port()
-            task = port.Eval(system.GetMyContextFromRoot(context))
-            out["task_inference"] = dataclasses.asdict(task)
+def selection_summary(pipeline: G1Pipeline, context) -> dict:
+    """What perception and retrieval chose (the values the controller ran with), from the
+    diagram's `control_parameters` and `task_inference` ports."""
+    diagram = pipeline.diagram
+    out = {"control_parameters": dataclasses.asdict(diagram.GetOutputPort("control_parameters").Eval(context))}
+    if diagram.HasOutputPort("task_inference"):
+        out["task_inference"] = dataclasses.asdict(diagram.GetOutputPort("task_inference").Eval(context))
     return out
 
 
 def run_instance(instance: Instance, *, record_dir: Path | None = None, duration: float | None = None,
-                 control_parameters=None, source=None, name: str = "", cfg: dict | None = None) -> RunResult:
+                 control_parameters=None, source=None, name: str = "",
+                 cfg: G1StationConfig | None = None) -> RunResult:
     """Simulates `instance`; the summary is also written to record_dir. `cfg` replaces the
     station configuration (models/g1/g1_station.yaml), e.g. for benchmark variants."""
     duration = float(duration if duration is not None else instance.scenario.duration)
     meshcat = Meshcat() if record_dir is not None else None
-    station = build_g1_station(instance, meshcat=meshcat, control_parameters=control_parameters, source=source,
-                               cfg=cfg)
-    simulator = Simulator(station.diagram)
+    pipeline = build_g1_pipeline(instance, meshcat=meshcat, control_parameters=control_parameters,
+                                 source=source, cfg=cfg)
+    simulator = Simulator(pipeline.diagram)
     context = simulator.get_mutable_context()
-    station.initialize_context(context)
+    initialize_context(pipeline, context)
     summary = {"scenario": name, "seed": instance.seed, "duration": duration, "status": "running"}
     if record_dir is not None:
         record_dir.mkdir(parents=True, exist_ok=True)
-        Image.fromarray(head_camera_image(station, context)).save(record_dir / "head_camera.png")
-        station.meshcat_visualizer.StartRecording(set_transforms_while_recording=False)
+        Image.fromarray(head_camera_image(pipeline, context)).save(record_dir / "head_camera.png")
+        meshcat.StartRecording(frames_per_second=1.0 / MESHCAT_PUBLISH_PERIOD,
+                               set_visualizations_while_recording=False)
     wall = 0.0
     t0 = time.perf_counter()
     try:
@@ -202,22 +202,22 @@ def run_instance(instance: Instance, *, record_dir: Path | None = None, duration
             "sim_time": sim_time, "wall_time": wall,
             "real_time_factor": sim_time / wall if wall > 0 else None,
         })
-        cols, rows = timeseries(station, context)
+        cols, rows = timeseries(pipeline, context)
         summary["tracking"] = tracking_summary(cols, rows)
         summary.update(outcome_summary(instance.scenario, cols, rows, ok=summary["status"] == "ok"))
         try:
-            summary.update(selection_summary(station, context))
+            summary.update(selection_summary(pipeline, context))
         except Exception as e:  # noqa: BLE001 - a failed run may not get this far
             log.debug("no selection summary: %s", e)
         if record_dir is not None:
             write_csv(record_dir / "timeseries.csv", cols, rows)
             write_plots(record_dir, instance.scenario, cols, rows)
-            station.meshcat_visualizer.StopRecording()
-            station.meshcat_visualizer.PublishRecording()
+            meshcat.StopRecording()
+            meshcat.PublishRecording()
             (record_dir / "recording.html").write_text(meshcat.StaticHtml())
             summary["files"] = sorted(p.name for p in record_dir.iterdir()) + ["summary.json"]
             (record_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    return RunResult(summary=summary, station=station, context=context, columns=cols, rows=rows)
+    return RunResult(summary=summary, pipeline=pipeline, context=context, columns=cols, rows=rows)
 
 
 def run_scenario(name: str, *, seed: int | None = None, duration: float | None = None,
@@ -228,3 +228,11 @@ def run_scenario(name: str, *, seed: int | None = None, duration: float | None =
     instance = sample_instance(scenario, seed)
     return run_instance(instance, record_dir=record_dir, control_parameters=control_parameters,
                         source=source, name=name)
+
+
+def example_diagram():
+    """The top-level Diagram of g1/apply_pressure (the scenario's seed, the default
+    perception path: embedded VLM -> retrieval), built but not simulated; `app.py diagram
+    g1` draws it (GetGraphvizString)."""
+    instance = sample_instance(load_scenario("g1/apply_pressure"))
+    return build_g1_pipeline(instance, source=ParameterSource(vlm="embedded")).diagram

@@ -21,7 +21,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import trimesh
-import yaml
+
+from models.g1.config import G1StationConfig, GripperConfig, load_station_config
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "generated"
@@ -88,51 +89,51 @@ def _proximity(collision: ET.Element, mu: float, pad_modulus: float | None = Non
     ET.SubElement(props, f"{{{DRAKE_NS}}}hunt_crossley_dissipation", value="3.0")
 
 
-def add_gripper(robot: ET.Element, side: str, palm_joint: ET.Element, g: dict) -> None:
+def add_gripper(robot: ET.Element, side: str, palm_joint: ET.Element, g: GripperConfig) -> None:
     """Adds palm, two fingers (joints `{side}_finger_a_joint`, `{side}_finger_b_joint`) and
     the tool frame `{side}_hand` to the wrist, at the rubber hand's mount frame."""
     wrist = palm_joint.find("parent").get("link")
     mount = palm_joint.find("origin")
     palm = ET.SubElement(robot, "link", name=f"{side}_gripper_palm")
-    px = g["palm_size"][0]
-    _inertial(palm, g["palm_mass"], g["palm_size"], (px / 2, 0, 0))
-    _box(palm, "visual", g["palm_size"], (px / 2, 0, 0), material="dark")
-    _proximity(_box(palm, "collision", g["palm_size"], (px / 2, 0, 0)), g["finger_friction"])
+    px = g.palm_size[0]
+    _inertial(palm, g.palm_mass, g.palm_size, (px / 2, 0, 0))
+    _box(palm, "visual", g.palm_size, (px / 2, 0, 0), material="dark")
+    _proximity(_box(palm, "collision", g.palm_size, (px / 2, 0, 0)), g.finger_friction)
     j = ET.SubElement(robot, "joint", name=f"{side}_gripper_mount", type="fixed")
     ET.SubElement(j, "origin", xyz=mount.get("xyz"), rpy=mount.get("rpy"))
     ET.SubElement(j, "parent", link=wrist)
     ET.SubElement(j, "child", link=palm.get("name"))
 
-    length, thick, height = g["finger_size"]
+    length, thick, height = g.finger_size
     for name, sign in (("a", 1.0), ("b", -1.0)):
         finger = ET.SubElement(robot, "link", name=f"{side}_finger_{name}")
         # Finger box: from the hinge along +x, its inner face toward the gripper's centre.
         centre = (length / 2, -sign * 0.0, 0)
-        _inertial(finger, g["finger_mass"], g["finger_size"], centre)
-        _box(finger, "visual", g["finger_size"], centre, material="finger")
-        _proximity(_box(finger, "collision", g["finger_size"], centre), g["finger_friction"],
-                   pad_modulus=g["pad_modulus"])
+        _inertial(finger, g.finger_mass, g.finger_size, centre)
+        _box(finger, "visual", g.finger_size, centre, material="finger")
+        _proximity(_box(finger, "collision", g.finger_size, centre), g.finger_friction,
+                   pad_modulus=g.pad_modulus)
         fj = ET.SubElement(robot, "joint", name=f"{side}_finger_{name}_joint", type="revolute")
-        ET.SubElement(fj, "origin", xyz=f"{g['hinge_x']} {sign * g['hinge_y']} 0", rpy="0 0 0")
+        ET.SubElement(fj, "origin", xyz=f"{g.hinge_x} {sign * g.hinge_y} 0", rpy="0 0 0")
         ET.SubElement(fj, "parent", link=palm.get("name"))
         ET.SubElement(fj, "child", link=finger.get("name"))
         # q > 0 closes: finger a (at +y) turns about -z, finger b (at -y) about +z.
         ET.SubElement(fj, "axis", xyz=f"0 0 {-sign}")
-        ET.SubElement(fj, "limit", lower=str(g["finger_lower"]), upper=str(g["finger_upper"]),
-                      effort=str(g["finger_effort"]), velocity="10")
+        ET.SubElement(fj, "limit", lower=str(g.finger_lower), upper=str(g.finger_upper),
+                      effort=str(g.finger_effort), velocity="10")
         ET.SubElement(fj, "dynamics", damping="0.01")
 
     tcp = ET.SubElement(robot, "link", name=f"{side}_hand")
     tj = ET.SubElement(robot, "joint", name=f"{side}_hand_joint", type="fixed")
-    ET.SubElement(tj, "origin", xyz=f"{g['tcp_x']} 0 0", rpy="0 0 0")
+    ET.SubElement(tj, "origin", xyz=f"{g.tcp_x} 0 0", rpy="0 0 0")
     ET.SubElement(tj, "parent", link=palm.get("name"))
     ET.SubElement(tj, "child", link=tcp.get("name"))
 
 
-def build(cfg: dict) -> Path:
+def build(cfg: G1StationConfig) -> Path:
     src = source_dir()
     ET.register_namespace("drake", DRAKE_NS)
-    tree = ET.parse(src / "urdf" / cfg["source_urdf"])
+    tree = ET.parse(src / "urdf" / cfg.source_urdf)
     robot = tree.getroot()
     robot.set("name", "g1_station")
 
@@ -140,7 +141,7 @@ def build(cfg: dict) -> Path:
         stem = Path(mesh.get("filename")).stem
         mesh.set("filename", f"meshes/{stem}.obj")
 
-    locked = tuple(cfg["locked_joint_prefixes"])
+    locked = tuple(cfg.locked_joint_prefixes)
     for joint in robot.findall("joint"):
         if joint.get("name").startswith(locked) and joint.get("type") != "fixed":
             joint.set("type", "fixed")
@@ -148,7 +149,7 @@ def build(cfg: dict) -> Path:
                 for el in joint.findall(tag):
                     joint.remove(el)
 
-    no_coll = tuple(cfg["no_collision_link_prefixes"])
+    no_coll = tuple(cfg.no_collision_link_prefixes)
     for link in robot.findall("link"):
         if link.get("name").startswith(no_coll):
             for c in link.findall("collision"):
@@ -158,12 +159,12 @@ def build(cfg: dict) -> Path:
     ET.SubElement(mat, "color", rgba="0.15 0.15 0.18 1")
     for side in ("left", "right"):
         palm_joint = robot.find(f"joint[@name='{side}_hand_palm_joint']")
-        add_gripper(robot, side, copy.deepcopy(palm_joint), cfg["gripper"])
+        add_gripper(robot, side, copy.deepcopy(palm_joint), cfg.gripper)
         robot.remove(palm_joint)
         robot.remove(robot.find(f"link[@name='{side}_rubber_hand']"))
 
     stems = {Path(m.get("filename")).stem for m in robot.iter("mesh")}
-    convert_meshes(src / "meshes", OUT / "meshes", int(cfg["max_mesh_faces"]), stems)
+    convert_meshes(src / "meshes", OUT / "meshes", int(cfg.max_mesh_faces), stems)
     OUT.mkdir(exist_ok=True)
     path = OUT / "g1_station.urdf"
     ET.indent(tree)
@@ -172,7 +173,7 @@ def build(cfg: dict) -> Path:
 
 
 def main() -> int:
-    cfg = yaml.safe_load((HERE / "g1_station.yaml").read_text())
+    cfg = load_station_config()
     path = build(cfg)
     (OUT / ".built").touch()
     print(f"wrote {path.relative_to(HERE.parent.parent)}")

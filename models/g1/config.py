@@ -1,32 +1,253 @@
-"""The G1 station's settings, models/g1/g1_station.yaml (plant, actuators, camera,
-control, impedance, gripper, perception, default posture): the one reader of the file.
-"""
+"""The G1 station's settings, models/g1/g1_station.yaml, as typed dataclasses (the one
+reader of the file): the robot build, the PD actuators, the gripper, the plant (Drake's
+MultibodyPlantConfig), the head camera (Drake's CameraConfig), control, impedance,
+perception and the default posture.
 
+Loaded with pydrake's yaml_load_typed. A bad file ends in one line naming the file and
+the field (``models/g1/g1_station.yaml: control.diff_ik_period: ...``).
+
+(No `from __future__ import annotations` here: yaml_load_typed needs the real types in
+the annotations.)
+"""
+import dataclasses
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import yaml
+from pydrake.common.yaml import yaml_load, yaml_load_typed
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.sensors import CameraConfig
 
 from common.errors import UserError
 from common.paths import REPO
 
 STATION_CONFIG = REPO / "models" / "g1" / "g1_station.yaml"
 
+# Every field of the dataclasses below must be given in the file (a missing one is an
+# error); the defaults only make the classes constructible, as yaml_load_typed needs.
 
 
-def load_station_config() -> dict:
-    """models/g1/g1_station.yaml (the one reader of it; the station reads it through load_station_config)."""
+@dataclass(kw_only=True)
+class PdGains:
+    """Gains of the plant's PD actuators (PdControllerGains) for joints with a name prefix."""
+
+    # Joint name prefix; the first entry whose prefix matches a joint wins.
+    prefix: str = ""
+    # Proportional gain [N m/rad].
+    kp: float = 0.0
+    # Derivative gain [N m s/rad].
+    kd: float = 0.0
+
+
+@dataclass(kw_only=True)
+class GripperConfig:
+    """The 1-DoF two-finger gripper that replaces each rubber hand (models/g1/build_g1.py)."""
+
+    # Palm box size [m], centred at (palm_size[0]/2, 0, 0) in the gripper frame G.
+    palm_size: list[float] = field(default_factory=list)
+    # Palm mass [kg].
+    palm_mass: float = 0.0
+    # Finger hinge position along G's x axis [m].
+    hinge_x: float = 0.0
+    # Finger hinge offset along G's y axis (one finger at +, one at -) [m].
+    hinge_y: float = 0.0
+    # Finger box: length along x, thickness, height [m].
+    finger_size: list[float] = field(default_factory=list)
+    # Mass of one finger [kg].
+    finger_mass: float = 0.0
+    # Finger joint lower limit [rad]: fully open (common/envelope.py GRIPPER_OPEN).
+    finger_lower: float = 0.0
+    # Finger joint upper limit [rad]: past fingertip contact (GRIPPER_CLOSED).
+    finger_upper: float = 0.0
+    # Finger actuator effort limit [N m].
+    finger_effort: float = 0.0
+    # Coulomb friction of palm and finger pads.
+    finger_friction: float = 0.0
+    # Hydroelastic modulus of the rubber finger pads [Pa].
+    pad_modulus: float = 0.0
+    # Hand (tool) point H along G's x axis, between the fingers [m].
+    tcp_x: float = 0.0
+
+
+@dataclass(kw_only=True)
+class ControlConfig:
+    """Joint-space control: differential IK, the gripper ramp and the station defaults."""
+
+    # Differential IK (and joint target, gravity feed-forward) period [s].
+    diff_ik_period: float = 0.0
+    # Linear ramp time of the finger target on open/close [s].
+    gripper_ramp: float = 0.0
+    # Clamp of differential IK's Cartesian hand speed [m/s].
+    max_hand_speed: float = 0.0
+    # Clamp of differential IK's hand angular rate [rad/s].
+    max_hand_rate: float = 0.0
+    # Differential IK's null-space pull toward the initial posture.
+    posture_gain: float = 0.0
+    # Stiffness of both arms without retrieval (paper scale, x y z).
+    default_K: list[float] = field(default_factory=list)
+    # Damping of both arms without retrieval (paper scale, x y z).
+    default_D: list[float] = field(default_factory=list)
+    # Gripper closing angle of both arms without retrieval [rad].
+    default_gripper_angle: float = 0.0
+
+
+@dataclass(kw_only=True)
+class ImpedanceConfig:
+    """Cartesian impedance law and external-force estimator (systems/g1/impedance.py,
+    systems/g1/force_estimator.py)."""
+
+    # Impedance update period [s].
+    period: float = 0.0
+    # Virtual mass per axis [kg].
+    virtual_mass: float = 0.0
+    # K_SI = k_si_per_unit * K (paper scale) [N/m per unit].
+    k_si_per_unit: float = 0.0
+    # D_SI = d_si_per_unit * D (paper scale) [N s/m per unit].
+    d_si_per_unit: float = 0.0
+    # Momentum observer gain of the external-force estimator [1/s].
+    observer_gain: float = 0.0
+
+
+@dataclass(kw_only=True)
+class PerceptionConfig:
+    """Perception -> retrieval."""
+
+    # A label whose confidence is below this gives retrieval's safe fallback.
+    min_label_confidence: float = 0.0
+
+
+@dataclass(kw_only=True)
+class G1StationConfig:
+    """models/g1/g1_station.yaml."""
+
+    # example-robot-data's G1 URDF that models/g1/build_g1.py starts from.
+    source_urdf: str = ""
+    # Meshes above this many triangles are decimated.
+    max_mesh_faces: int = 0
+    # Height of the pelvis, welded to the world facing +x [m].
+    pelvis_height: float = 0.0
+    # Joints whose name starts with one of these become fixed at 0 (legs locked).
+    locked_joint_prefixes: list[str] = field(default_factory=list)
+    # Links whose collision geometry is removed.
+    no_collision_link_prefixes: list[str] = field(default_factory=list)
+    # PD gains per actuated joint, by name prefix (first match wins).
+    pd_gains: list[PdGains] = field(default_factory=list)
+    # The two-finger gripper on each wrist.
+    gripper: GripperConfig = field(default_factory=GripperConfig)
+    # The simulated plant (Drake's config, applied by AddMultibodyPlant).
+    plant: MultibodyPlantConfig = field(default_factory=MultibodyPlantConfig)
+    # Joint-space control.
+    control: ControlConfig = field(default_factory=ControlConfig)
+    # Cartesian impedance and force estimation.
+    impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
+    # Perception -> retrieval.
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    # The head RGB-D camera (Drake's config; see diagrams/g1/station.py for how it is applied).
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    # The table's top-centre in world [m].
+    table_xyz: list[float] = field(default_factory=list)
+    # Initial joint angles by joint name [rad]; a scenario's initial_posture overrides them.
+    default_posture: dict[str, float] = field(default_factory=dict)
+
+
+def _shown(path: Path) -> str:
+    path = Path(path)
     try:
-        cfg = yaml.safe_load(STATION_CONFIG.read_text())
-    except (OSError, yaml.YAMLError) as e:
-        raise UserError(f"{STATION_CONFIG.relative_to(REPO)}: {str(e).splitlines()[0]}") from e
-    if not isinstance(cfg, dict):
-        raise UserError(f"{STATION_CONFIG.relative_to(REPO)}: expected a mapping at the top level")
-    return cfg
+        return str(path.resolve().relative_to(REPO))
+    except ValueError:
+        return str(path)
 
 
+def _one_line(e: Exception) -> str:
+    return " ".join(str(e).split())
 
-def default_posture(cfg: dict | None = None) -> dict:
+
+def _fields(schema) -> dict | None:
+    """name -> type of a dataclass or of a pydrake config struct (its __fields__)."""
+    if dataclasses.is_dataclass(schema):
+        return typing.get_type_hints(schema)
+    if isinstance(schema, type) and hasattr(schema, "__fields__"):
+        return {f.name: f.type for f in schema.__fields__}
+    return None
+
+
+def _first_bad_field(schema, raw, where: str, path: Path) -> str | None:
+    """The first field of `raw` that `schema` rejects, as "field.path: reason" (Drake's
+    conversion errors name only the leaf). Fields of this module's dataclasses must all
+    be present; Drake's own structs (top-level fields) are checked whole by Drake's loader
+    and keep Drake's defaults for what is not given."""
+    fields = _fields(schema)
+    if not isinstance(raw, dict):
+        return f"{where or 'top level'}: expected a mapping, got {raw!r}"
+    for key, value in raw.items():
+        name = f"{where}.{key}" if where else str(key)
+        if key not in fields:
+            return f"{name}: unknown field (known: {', '.join(fields)})"
+        kind = fields[key]
+        try:
+            if dataclasses.is_dataclass(kind):
+                inner = _first_bad_field(kind, value, name, path)
+                if inner:
+                    return inner
+            elif _fields(kind) is not None and not where:  # a Drake config struct
+                inner = _first_bad_drake_field(kind, value, name, path, key)
+                if inner:
+                    return inner
+                continue
+            elif typing.get_origin(kind) is list and isinstance(value, list):
+                (elem,) = typing.get_args(kind)
+                if dataclasses.is_dataclass(elem):
+                    for i, item in enumerate(value):
+                        inner = _first_bad_field(elem, item, f"{name}[{i}]", path)
+                        if inner:
+                            return inner
+            yaml_load_typed(schema=schema, data=yaml.safe_dump({key: value}))
+        except Exception as e:  # noqa: BLE001 - any conversion error is the file's
+            return f"{name}: {_one_line(e)}"
+    missing = [f.name for f in dataclasses.fields(schema) if f.name not in raw]
+    if missing:
+        return f"{where + '.' if where else ''}{missing[0]}: missing"
+    return None
+
+
+def _first_bad_drake_field(schema, raw, name: str, path: Path, key: str) -> str | None:
+    """Checks a Drake config struct (a top-level field) with Drake's own loader; on an
+    error, finds the sub-field (Drake's messages do not always name it)."""
+    try:
+        yaml_load_typed(schema=schema, filename=str(path), child_name=key)
+        return None
+    except Exception as e:  # noqa: BLE001 - any conversion error is the file's
+        whole = _one_line(e)
+    if isinstance(raw, dict):
+        for sub, value in raw.items():
+            if isinstance(value, dict) and "_tag" in value:
+                continue  # a tagged variant (e.g. !FocalLength) does not round-trip through safe_dump
+            try:
+                yaml_load_typed(schema=schema, data=yaml.safe_dump({sub: value}))
+            except Exception as e:  # noqa: BLE001
+                return f"{name}.{sub}: {_one_line(e)}"
+    return f"{name}: {whole}"
+
+
+def load_station_config(path: Path = STATION_CONFIG) -> G1StationConfig:
+    """models/g1/g1_station.yaml (or `path`) as a G1StationConfig; a bad file raises one
+    UserError line naming the file and the field."""
+    shown = _shown(path)
+    try:
+        raw = yaml_load(filename=str(path))
+    except Exception as e:  # noqa: BLE001 - a missing file or a YAML syntax error
+        raise UserError(f"{shown}: {_one_line(e)}") from None
+    bad = _first_bad_field(G1StationConfig, raw, "", path)
+    if bad is not None:
+        raise UserError(f"{shown}: {bad}")
+    try:
+        return yaml_load_typed(schema=G1StationConfig, filename=str(path))
+    except Exception as e:  # noqa: BLE001 - what the field check above did not catch
+        raise UserError(f"{shown}: {_one_line(e)}") from None
+
+
+def default_posture(cfg: G1StationConfig | None = None) -> dict:
     """The station's starting posture (models/g1/g1_station.yaml: default_posture)."""
     cfg = cfg if cfg is not None else load_station_config()
-    if "default_posture" not in cfg:
-        raise UserError(f"{STATION_CONFIG.relative_to(REPO)}: default_posture: missing")
-    return dict(cfg["default_posture"])
+    return dict(cfg.default_posture)

@@ -47,7 +47,7 @@ gripper:
   finger_upper: 0.45                   # rad, past fingertip contact (GRIPPER_CLOSED)
   finger_effort: 2.0                   # N m
   finger_friction: 1.0                 # Coulomb friction of the finger pads
-  pad_modulus: 2.0e6                   # Pa: rubber finger pads (compliant hydroelastic): a
+  pad_modulus: 2.0e+6                  # Pa: rubber finger pads (compliant hydroelastic): a
                                        # contact patch, not a point, so a held object does
                                        # not pivot between the fingers
   tcp_x: 0.095                         # hand (tool) point H: between the fingers [m]
@@ -56,6 +56,7 @@ gripper:
 # hydroelastic contact where both geometries have hydroelastic properties. SAP is
 # implicit in contact and in the PD actuators, so 10 ms (two steps per 50 Hz control
 # period) is stable; benchmarks/g1_station.py --time-step compares it with 5 ms.
+# (Drake's MultibodyPlantConfig: fields not given keep Drake's defaults.)
 plant:
   time_step: 0.01
   contact_model: hydroelastic_with_fallback
@@ -89,18 +90,24 @@ perception:
   min_label_confidence: 0.5
 
 # Head RGB-D camera on the URDF's d435_link (x forward, z up; the optical frame is
-# rotated to Drake's camera convention, z forward, y down). RealSense D435 colour
-# stream at 640 x 480: fx = fy = 615 px (55 x 42 deg field of view).
+# rotated to Drake's camera convention, z forward, y down, in models/g1/scene.py, with each
+# instance's viewpoint jitter). RealSense D435 colour stream at 640 x 480: fx = fy = 615 px
+# (55 x 42 deg field of view). Drake's CameraConfig: fields not given keep Drake's defaults.
 camera:
+  name: head_camera
   width: 640
   height: 480
-  fx: 615.0
-  fy: 615.0
-  near: 0.05                    # m, clipping
-  far: 4.0                      # m, clipping
-  depth_min: 0.1                # m, D435 minimum range
-  depth_max: 3.0                # m
-  rate_hz: 1.0                  # renders at its own rate, not every physics step
+  focal: !FocalLength {x: 615.0, y: 615.0}
+  clipping_near: 0.05           # m
+  clipping_far: 4.0             # m
+  z_near: 0.1                   # m, D435 minimum range
+  z_far: 3.0                    # m
+  X_PB: {base_frame: d435_link} # the mounting body (the optical frame's pose is in scene.py)
+  renderer_name: vtk
+  background: {rgba: [0.82, 0.86, 0.90, 1.0]}  # the renderer's clear colour
+  fps: 1.0                      # the streaming camera renders at its own rate, not every step
+  rgb: true
+  depth: true
 
 # The table's top-centre in world (table.sdf has its origin at the top surface).
 table_xyz: [0.55, 0.0, 0.78]

@@ -11,15 +11,19 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.multibody.tree import PdControllerGains
 from pydrake.planning import (
     CollisionCheckerParams,
+    RobotDiagram,
     RobotDiagramBuilder,
     SceneGraphCollisionChecker,
 )
 
 from common.errors import UserError
 from common.paths import REPO
+from models.g1.config import G1StationConfig
 
 G1_DIR = REPO / "models" / "g1"
 
@@ -47,25 +51,25 @@ def _effort_limits() -> dict[str, float]:
 
 
 
-def add_g1(plant, cfg: dict, *, actuators: bool):
+def add_g1(plant: MultibodyPlant, cfg: G1StationConfig, *, actuators: bool) -> ModelInstanceIndex:
     """Adds the G1 (pelvis welded at standing height) and, if `actuators`, one PD-controlled
     actuator per joint, in joint order. Returns the model instance."""
     if not URDF.exists():
         raise UserError(f"{URDF.relative_to(REPO)} is missing: run `make setup` (models/g1/build_g1.py)")
     g1 = Parser(plant).AddModels(str(URDF))[0]
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("pelvis", g1),
-                     RigidTransform([0.0, 0.0, cfg["pelvis_height"]]))
+                     RigidTransform([0.0, 0.0, cfg.pelvis_height]))
     if actuators:
         efforts = _effort_limits()
         for index in plant.GetJointIndices(g1):
             joint = plant.get_joint(index)
             if joint.num_velocities() != 1:
                 continue
-            gains = next((g for g in cfg["pd_gains"] if joint.name().startswith(g["prefix"])), None)
+            gains = next((g for g in cfg.pd_gains if joint.name().startswith(g.prefix)), None)
             if gains is None:
                 raise UserError(f"models/g1/g1_station.yaml: pd_gains: no entry matches joint {joint.name()}")
             actuator = plant.AddJointActuator(f"{joint.name()}_actuator", joint, efforts[joint.name()])
-            actuator.set_controller_gains(PdControllerGains(p=gains["kp"], d=gains["kd"]))
+            actuator.set_controller_gains(PdControllerGains(p=gains.kp, d=gains.kd))
     return g1
 
 
@@ -98,11 +102,11 @@ def robot_positions(plant, g1, posture: dict[str, float]) -> np.ndarray:
 class ControlPlant:
     """The robot alone (no objects): the model differential IK and the estimators use."""
 
-    diagram: object
-    plant: object
-    g1: object
-    checker: object
-    q0: np.ndarray
+    diagram: RobotDiagram                # plant + scene graph, the collision checker's model
+    plant: MultibodyPlant                # the robot, never simulated
+    g1: ModelInstanceIndex
+    checker: SceneGraphCollisionChecker  # differential IK's collision checker
+    q0: np.ndarray                       # initial posture (the plant's default positions)
 
     def hand_pose(self, side: str, q: np.ndarray | None = None) -> RigidTransform:
         context = self.plant.CreateDefaultContext()
@@ -111,8 +115,8 @@ class ControlPlant:
 
 
 
-def make_control_plant(cfg: dict, posture: dict[str, float]) -> ControlPlant:
-    rb = RobotDiagramBuilder(time_step=cfg["plant"]["time_step"])
+def make_control_plant(cfg: G1StationConfig, posture: dict[str, float]) -> ControlPlant:
+    rb = RobotDiagramBuilder(time_step=cfg.plant.time_step)
     # Same actuators as the simulation (their order maps the net actuation to joint
     # torques in the external-force estimator); this plant is never simulated.
     g1 = add_g1(rb.plant(), cfg, actuators=True)

@@ -14,9 +14,10 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
-from pydrake.systems.sensors import CameraInfo
+from pydrake.systems.sensors import CameraConfig, CameraInfo
 
 from common.paths import REPO
+from models.g1.config import G1StationConfig
 
 OBJECTS = REPO / "models" / "objects"
 
@@ -38,12 +39,12 @@ def resolve_frame_pose(relative_to: str, *, table: RigidTransform, objects: dict
 
 
 
-def add_scene(plant, instance, cfg: dict, hands0: dict):
+def add_scene(plant, instance, cfg: G1StationConfig, hands0: dict):
     """Adds the table, the floor and the instance's objects (welded fixtures, free bodies at
     their sampled poses as default poses). Returns (X_WT, object name -> body, name -> X_WO)."""
     parser = Parser(plant)
     parser.SetAutoRenaming(True)
-    X_WT = RigidTransform(cfg["table_xyz"])
+    X_WT = RigidTransform(cfg.table_xyz)
     table = parser.AddModels(str(OBJECTS / "table.sdf"))[0]
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table", table), X_WT)
 
@@ -75,19 +76,21 @@ def camera_pose_in_body(instance) -> RigidTransform:
 
 
 
-CLEAR_COLOR = [0.82, 0.86, 0.90]  # the renderer's background
-
-
-
 FILL_RATIO = 0.35                  # fill light (camera frame) relative to the key light
 
 
 
-def camera_info(cfg: dict) -> CameraInfo:
-    """The head camera's intrinsics (models/g1/g1_station.yaml: camera)."""
-    c = cfg["camera"]
-    return CameraInfo(width=c["width"], height=c["height"], focal_x=c["fx"], focal_y=c["fy"],
-                      center_x=c["width"] / 2 - 0.5, center_y=c["height"] / 2 - 0.5)
+def clear_color(camera: CameraConfig) -> list[float]:
+    """The renderer's background (models/g1/g1_station.yaml: camera.background), RGB."""
+    return [float(x) for x in camera.background.rgba[:3]]
+
+
+
+def camera_info(camera: CameraConfig) -> CameraInfo:
+    """The head camera's intrinsics (models/g1/g1_station.yaml: camera): Drake's
+    CameraConfig.MakeCameras() core, principal point at the image centre."""
+    color, _ = camera.MakeCameras()
+    return color.core().intrinsics()
 
 
 

@@ -23,7 +23,7 @@ from pydrake.common.yaml import yaml_load_typed
 
 from common.errors import UserError
 from common.paths import REPO
-from models.g1.config import default_posture
+from models.g1.config import G1StationConfig, default_posture
 
 SCENARIO_DIR = REPO / "scenarios"
 
@@ -334,7 +334,7 @@ class Instance:
 
 
 def sample_instance(scenario: Scenario, seed: int | None = None, *, nominal: bool = False,
-                    cfg: dict | None = None) -> Instance:
+                    cfg: G1StationConfig | None = None) -> Instance:
     """Draws the randomized instance for `seed` (default: the scenario's seed).
     `nominal=True` applies no randomization at all. `cfg` is the station configuration
     whose default_posture the scenario's initial_posture overrides (default: the file)."""

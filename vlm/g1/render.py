@@ -47,13 +47,13 @@ from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.framework import DiagramBuilder
 
 from common.types import ARMS
-from models.g1.config import load_station_config
+from models.g1.config import G1StationConfig, load_station_config
 from models.g1.robot import add_g1, robot_positions
 from models.g1.scene import (
-    CLEAR_COLOR,
     OBJECTS,
     camera_info,
     camera_pose_in_body,
+    clear_color,
     make_lights,
     resolve_frame_pose,
 )
@@ -139,7 +139,7 @@ class SceneSample:
 class SceneRenderer:
     """All nine scenes in one plant; renders a SceneSample in ~tens of milliseconds."""
 
-    def __init__(self, *, cfg: dict | None = None, light_presets=LIGHT_PRESETS):
+    def __init__(self, *, cfg: G1StationConfig | None = None, light_presets=LIGHT_PRESETS):
         self.cfg = cfg or load_station_config()
         self.light_presets = tuple(light_presets)
         builder = DiagramBuilder()
@@ -147,7 +147,7 @@ class SceneRenderer:
         self.g1 = add_g1(plant, self.cfg, actuators=False)
         parser = Parser(plant)
         parser.SetAutoRenaming(True)
-        self.X_WT = RigidTransform(self.cfg["table_xyz"])
+        self.X_WT = RigidTransform(self.cfg.table_xyz)
         table = parser.AddModels(str(OBJECTS / "table.sdf"))[0]
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table", table), self.X_WT)
         floor = parser.AddModels(str(OBJECTS / "floor.sdf"))[0]
@@ -174,15 +174,15 @@ class SceneRenderer:
 
         for i, (intensity, direction) in enumerate(self.light_presets):
             scene_graph.AddRenderer(self.renderer_name(i), MakeRenderEngineVtk(RenderEngineVtkParams(
-                lights=make_lights(intensity, direction), default_clear_color=CLEAR_COLOR)))
+                lights=make_lights(intensity, direction), default_clear_color=clear_color(self.cfg.camera))))
         self.diagram = builder.Build()
         self.plant, self.scene_graph = plant, scene_graph
         self.context = self.diagram.CreateDefaultContext()
         self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
         self.sg_context = scene_graph.GetMyContextFromRoot(self.context)
-        self.info = camera_info(self.cfg)
-        c = self.cfg["camera"]
-        self.clipping = ClippingRange(c["near"], c["far"])
+        self.info = camera_info(self.cfg.camera)
+        c = self.cfg.camera
+        self.clipping = ClippingRange(c.clipping_near, c.clipping_far)
         self.cameras = [ColorRenderCamera(RenderCameraCore(self.renderer_name(i), self.info, self.clipping,
                                                            RigidTransform()), False)
                         for i in range(len(self.light_presets))]
@@ -268,5 +268,5 @@ class SceneRenderer:
             self.scene_graph.GetMyMutableContextFromRoot(self.context), name,
             MakeRenderEngineVtk(RenderEngineVtkParams(
                 lights=make_lights(instance.light_intensity, instance.light_direction),
-                default_clear_color=CLEAR_COLOR)))
+                default_clear_color=clear_color(self.cfg.camera))))
         return ColorRenderCamera(RenderCameraCore(name, self.info, self.clipping, RigidTransform()), False)
