@@ -2,9 +2,11 @@
 entries, validated at load against the safety envelope of common/envelope.py.
 
 Every problem a user can cause ends in one `UserError` line that names the file and, where
-there is one, the entry and the field: malformed JSON (file, line, column), a missing or
-unknown field, a duplicate id, a gain that is NaN, negative or out of the envelope, an
-angle outside the finger joint's limits, an empty database.
+there is one, the entry and the field: malformed JSON (file, line, column), a file that is
+not UTF-8, a missing or unknown field, a value of the wrong JSON type (no coercion: a gain
+vector is a list of three numbers, never a string "444"; true is not a number), a
+duplicate id, a gain that is NaN, negative, below the database floor (K_MIN, D_MIN) or above
+the envelope, an angle outside the finger joint's limits, an empty database.
 
 This module imports neither torch nor FAISS, so validating a database is cheap.
 """
@@ -22,6 +24,7 @@ from common.envelope import D_MAX, K_MAX, check_gain_vector, check_gripper_angle
 from common.errors import UserError
 from common.paths import REPO
 from common.types import ARMS
+from common.validation import is_number
 
 REPO_ROOT = REPO
 DATABASE_DIR = REPO_ROOT / "databases"
@@ -34,6 +37,13 @@ GRIPPER_SCHEMA = "gripper/1"
 MATERIALS = ("none", "rigid", "soft", "deformable", "fragile")
 # Ids are what scenes, `app.py render` ground truth and tests refer to.
 ID_PATTERN = re.compile(r"^[a-z][a-z0-9_]*$")
+
+# The smallest gain a database may hold, paper scale (the envelope's lower end is 0,
+# exclusive): a gain below it is a typo, not a task (K = 1e-300 would otherwise pass and,
+# as the most compliant entry, become the fallback). The softest shipped gains are K = 2,
+# D = 1; K = 0.1 is 10 N/m, D = 0.1 is 2 N s/m in SI (systems/g1/impedance.py).
+K_MIN = 0.1
+D_MIN = 0.1
 
 _TOP_KEYS = {"schema": True, "units": False, "entries": True}
 _IMPEDANCE_KEYS = {"id": True, "label": True, "description": True, "arms": True, "provenance": True}
@@ -142,7 +152,38 @@ def _read_json(path: Path) -> tuple[Any, str]:
         raise UserError(f"{path}: not UTF-8 text (byte {e.start})") from None
     except json.JSONDecodeError as e:
         raise UserError(f"{path}:{e.lineno}:{e.colno}: malformed JSON: {e.msg}") from None
+    except (ValueError, RecursionError) as e:  # e.g. an integer of more than 4300 digits
+        raise UserError(f"{path}: malformed JSON: {' '.join(str(e).split())[:200]}") from None
     return data, hashlib.sha256(raw).hexdigest()
+
+
+def _strict_numbers(values: Any, *, name: str, n: int | None, where: str) -> Any:
+    """The JSON types of a gain vector (n entries) or an angle (n None), without coercion:
+    numbers only (not strings, not true/false), and representable as floats. The envelope
+    check that follows sees exactly what the file holds."""
+    items = values if n is not None else [values]
+    if n is not None:
+        if not isinstance(values, list):
+            raise UserError(f"{where}: {name} must be a list of {n} numbers [x, y, z], got {values!r}"[:300])
+        if len(values) != n:
+            raise UserError(f"{where}: {name} must have {n} entries [x, y, z], got {len(values)}")
+    for axis, x in zip("xyz" if n is not None else [""], items):
+        if not is_number(x):
+            raise UserError(f"{where}: {name}{axis} must be a number, got {x!r}"[:300])
+        try:
+            float(x)
+        except OverflowError:
+            raise UserError(f"{where}: {name}{axis} is an integer too large for a float") from None
+    return values
+
+
+def _gains(values: Any, *, name: str, upper: float, lower: float, where: str) -> tuple[float, float, float]:
+    _strict_numbers(values, name=name, n=3, where=where)
+    v = check_gain_vector(values, name=name, upper=upper, where=where)
+    for axis, x in zip("xyz", v):
+        if x < lower:
+            raise UserError(f"{where}: {name}{axis}={x!r} below the database minimum {lower}")
+    return v
 
 
 def _check_keys(obj: Any, spec: Mapping[str, bool], *, where: str) -> None:
@@ -193,6 +234,8 @@ def _per_arm(obj: dict, key: str, *, where: str) -> dict:
 
 def _entries(data: Any, *, path: Path, schema: str) -> list:
     _check_keys(data, _TOP_KEYS, where=str(path))
+    if "units" in data and not isinstance(data["units"], str):
+        raise UserError(f"{path}: units must be a string, got {type(data['units']).__name__}")
     if data["schema"] != schema:
         raise UserError(f"{path}: schema must be {schema!r}, got {data['schema']!r}")
     entries = data["entries"]
@@ -230,8 +273,8 @@ def parse_impedance(data: Any, *, path: Path, sha256: str = "") -> Database:
             w = f"{where}: arms.{arm}"
             _check_keys(gains, _GAIN_KEYS, where=w)
             arms[arm] = ArmGains(
-                K=check_gain_vector(gains["K"], name="K", upper=K_MAX, where=w),
-                D=check_gain_vector(gains["D"], name="D", upper=D_MAX, where=w),
+                K=_gains(gains["K"], name="K", upper=K_MAX, lower=K_MIN, where=w),
+                D=_gains(gains["D"], name="D", upper=D_MAX, lower=D_MIN, where=w),
             )
         entries.append(ImpedanceEntry(
             id=_entry_id(obj, where=where),
@@ -250,7 +293,8 @@ def parse_gripper(data: Any, *, path: Path, sha256: str = "") -> Database:
         where = _where(path, i, obj)
         _check_keys(obj, _GRIPPER_KEYS, where=where)
         angles = {
-            arm: check_gripper_angle(a, where=f"{where}: angle.{arm}")
+            arm: check_gripper_angle(_strict_numbers(a, name=f"angle.{arm}", n=None, where=where),
+                                     where=f"{where}: angle.{arm}")
             for arm, a in _per_arm(obj, "angle", where=where).items()
         }
         materials = _per_arm(obj, "material", where=where)
@@ -259,7 +303,7 @@ def parse_gripper(data: Any, *, path: Path, sha256: str = "") -> Database:
                 f"{where}: material and angle must name the same arms, got "
                 f"{sorted(materials)} and {sorted(angles)}")
         for arm, m in materials.items():
-            if m not in MATERIALS:
+            if not isinstance(m, str) or m not in MATERIALS:
                 raise UserError(f"{where}: material.{arm} {m!r} not one of {', '.join(MATERIALS)}")
         entries.append(GripperEntry(
             id=_entry_id(obj, where=where),

@@ -133,6 +133,86 @@ def save_weights(path: Path, net, questions: Sequence[str], q_emb: np.ndarray, m
     save_file(tensors, str(path), metadata=metadata)
 
 
+# What a weights file must hold (EmbeddedBackend checks it before building anything).
+# Metadata: "arch" (JSON object with exactly ARCH's keys: positive integers, widths and
+# image_size lists; q_dim = MiniLM's 384), "questions" (JSON list of distinct non-empty
+# strings), optional "meta" (JSON object). Tensors: exactly the network's state dict for
+# that arch under "net.", and "question_embeddings" (len(questions), q_dim), with the
+# network's dtypes (F32; I64 for BatchNorm's counters) and finite values.
+Q_DIM = 384
+_ARCH_LIMITS = {"widths": (3, 1, 4096), "q_dim": (None, Q_DIM, Q_DIM), "heads": (None, 1, 64),
+                "key_dim": (None, 1, 4096), "head_hidden": (None, 1, 65536), "image_size": (2, 16, 4096)}
+_DTYPES = {"float32": "F32", "float64": "F64", "float16": "F16", "bfloat16": "BF16", "int64": "I64",
+           "int32": "I32", "uint8": "U8", "bool": "BOOL"}
+
+
+def _bad(path: Path, what: str) -> UserError:
+    return UserError(" ".join(f"{path}: {what}".split()) + f"; {TRAIN_HINT}")
+
+
+def check_metadata(metadata: dict, path: Path) -> tuple[dict, list, dict]:
+    """(arch, questions, meta) from a weights file's metadata, or one line naming the file
+    and the metadata key."""
+    parsed = {}
+    for key, required in (("arch", True), ("questions", True), ("meta", False)):
+        if key not in metadata:
+            if required:
+                raise _bad(path, f"metadata {key!r} missing (not a weights file of this model)")
+            parsed[key] = "{}"
+            continue
+        parsed[key] = metadata[key]
+    try:
+        arch = json.loads(parsed["arch"])
+        questions = json.loads(parsed["questions"])
+        meta = json.loads(parsed["meta"])
+    except (ValueError, RecursionError) as e:
+        raise _bad(path, f"metadata is not JSON ({e})") from None
+    if not isinstance(arch, dict) or set(arch) != set(ARCH):
+        raise _bad(path, f"metadata 'arch' must be an object with keys {sorted(ARCH)}, got {str(arch)[:120]}")
+    for key, (length, lo, hi) in _ARCH_LIMITS.items():
+        value = arch[key]
+        items = value if length is not None else [value]
+        if length is not None and (not isinstance(value, list) or len(value) != length):
+            raise _bad(path, f"metadata arch.{key} must be a list of {length} integers, got {value!r}")
+        for v in items:
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                bound = f"{lo}" if lo == hi else f"in [{lo}, {hi}]"
+                raise _bad(path, f"metadata arch.{key}: every entry must be an integer {bound}, got {value!r}")
+    if (not isinstance(questions, list) or not questions
+            or not all(isinstance(q, str) and q.strip() for q in questions)):
+        raise _bad(path, "metadata 'questions' must be a non-empty list of non-empty strings")
+    if len(set(questions)) != len(questions):
+        raise _bad(path, "metadata 'questions' holds a question twice")
+    if not isinstance(meta, dict):
+        raise _bad(path, f"metadata 'meta' must be a JSON object, got {type(meta).__name__}")
+    return arch, questions, meta
+
+
+def expected_tensors(arch: dict, n_questions: int) -> dict:
+    """name -> (shape, safetensors dtype) of every tensor a weights file for `arch` holds."""
+    expected = {f"net.{k}": (tuple(v.shape), _DTYPES.get(str(v.dtype).removeprefix("torch."), str(v.dtype)))
+                for k, v in build_net(arch).state_dict().items()}
+    expected["question_embeddings"] = ((n_questions, arch["q_dim"]), "F32")
+    return expected
+
+
+def check_tensors(header: dict, expected: dict, path: Path) -> None:
+    """The file's tensor names, shapes and dtypes against `expected`; one line naming the
+    first difference."""
+    missing = [k for k in expected if k not in header]
+    if missing:
+        raise _bad(path, f"tensor {missing[0]!r} missing ({len(missing)} of {len(expected)} expected tensors missing)")
+    extra = sorted(set(header) - set(expected))
+    if extra:
+        raise _bad(path, f"unexpected tensor {extra[0]!r} (not part of the model)")
+    for name, (shape, dtype) in expected.items():
+        got_shape, got_dtype = header[name]
+        if tuple(got_shape) != tuple(shape):
+            raise _bad(path, f"tensor {name!r} has shape {list(got_shape)}, the model expects {list(shape)}")
+        if got_dtype != dtype:
+            raise _bad(path, f"tensor {name!r} has dtype {got_dtype}, the model expects {dtype}")
+
+
 class EmbeddedBackend(BackendBase):
     """The trained model as a backend (see the module docstring)."""
 
@@ -149,14 +229,20 @@ class EmbeddedBackend(BackendBase):
             raise UserError(f"{path}: embedded VLM weights missing; {TRAIN_HINT}")
         try:
             with safe_open(str(path), framework="pt") as f:
-                metadata = f.metadata() or {}
-                tensors = {k: f.get_tensor(k) for k in f.keys()}
-            arch = json.loads(metadata["arch"])
-            self.questions = json.loads(metadata["questions"])
-            self.meta = json.loads(metadata.get("meta", "{}"))
-        except (SafetensorError, OSError, KeyError, ValueError) as e:
+                arch, self.questions, self.meta = check_metadata(f.metadata() or {}, path)
+                expected = expected_tensors(arch, len(self.questions))
+                header = {}
+                for k in f.keys():  # noqa: SIM118 - safe_open is not a dict
+                    sl = f.get_slice(k)
+                    header[k] = (tuple(int(n) for n in sl.get_shape()), str(sl.get_dtype()))
+                check_tensors(header, expected, path)
+                tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+        except (SafetensorError, OSError) as e:
             raise UserError(f"{path}: not a valid embedded VLM weights file ({' '.join(str(e).split())}); "
                             f"{TRAIN_HINT}") from None
+        for name, t in tensors.items():
+            if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+                raise UserError(f"{path}: tensor {name!r} holds NaN or infinite values; {TRAIN_HINT}")
         self.path = path
         self.image_size = tuple(arch["image_size"])
         self.net = build_net(arch)

@@ -6,6 +6,7 @@ aspect (the larger dimension is trimmed evenly on both sides), then area-average
 """
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -15,19 +16,34 @@ from common.errors import UserError
 
 # (width, height) of the embedded model's input: the 640 x 480 head camera / 4.
 MODEL_SIZE = (160, 120)
+# The largest image accepted: 64 megapixels (8000 x 8000; a 48 MP phone photo fits), checked
+# from the header before any pixel is decoded, so a decompression bomb (a small file that
+# declares a huge image) is refused without allocating it. PIL's own limit is higher.
+MAX_PIXELS = 64_000_000
 
 
 def load_image(path: Path | str) -> np.ndarray:
     """RGB uint8 (H, W, 3) from a PNG/JPEG (or any format PIL reads); a missing,
-    unreadable or corrupt file raises a one-line UserError naming it."""
+    unreadable, corrupt, too small (< 8 x 8) or too large (> MAX_PIXELS, a decompression
+    bomb) file raises a one-line UserError naming it."""
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: no such image file")
     try:
-        with Image.open(path) as im:
-            im.load()
-            rgb = im.convert("RGB")
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as e:
+        with warnings.catch_warnings():
+            # PIL warns (DecompressionBombWarning) between its two limits; the size check
+            # below decides instead.
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                width, height = im.size
+                if width * height > MAX_PIXELS:
+                    raise UserError(f"{path}: image is {width} x {height} px, more than the "
+                                    f"{MAX_PIXELS // 1_000_000} megapixels accepted")
+                im.load()
+                rgb = im.convert("RGB")
+    except Image.DecompressionBombError as e:
+        raise UserError(f"{path}: image too large ({' '.join(str(e).split())})") from None
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError, MemoryError) as e:
         raise UserError(f"{path}: not a readable image ({' '.join(str(e).split()) or type(e).__name__})") from None
     a = np.asarray(rgb, dtype=np.uint8)
     if a.shape[0] < 8 or a.shape[1] < 8:

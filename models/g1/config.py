@@ -3,24 +3,28 @@ reader of the file): the robot build, the PD actuators, the gripper, the plant (
 MultibodyPlantConfig), the head camera (Drake's CameraConfig), control, impedance,
 perception and the default posture.
 
-Loaded with pydrake's yaml_load_typed. A bad file ends in one line naming the file and
-the field (``models/g1/g1_station.yaml: control.diff_ik_period: ...``).
+Loaded with pydrake's yaml_load_typed, after common/validation.py's checks (UTF-8, types
+without coercion) and before `check_values` (finite, positive gains and periods, sizes,
+the safety envelope for the default gains). A bad file ends in one line naming the file
+and the field (``models/g1/g1_station.yaml: control.diff_ik_period: ...``).
 
 (No `from __future__ import annotations` here: yaml_load_typed needs the real types in
 the annotations.)
 """
+import copy
 import dataclasses
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
-from pydrake.common.yaml import yaml_load, yaml_load_typed
+from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 
 from common.errors import UserError
 from common.paths import REPO
+from common.validation import check_types, integer, number, read_yaml, string, vector
 
 STATION_CONFIG = REPO / "models" / "g1" / "g1_station.yaml"
 
@@ -232,19 +236,105 @@ def _first_bad_drake_field(schema, raw, name: str, path: Path, key: str) -> str 
 
 def load_station_config(path: Path = STATION_CONFIG) -> G1StationConfig:
     """models/g1/g1_station.yaml (or `path`) as a G1StationConfig; a bad file raises one
-    UserError line naming the file and the field."""
+    UserError line naming the file and the field: the file is UTF-8, every field has its
+    type (no coercion: `kp: "400"` is an error), and the numbers are finite and in range
+    (`check_values`). Loaded once per file version (path, size, mtime); each call returns
+    its own copy."""
+    path = Path(path)
     shown = _shown(path)
     try:
-        raw = yaml_load(filename=str(path))
-    except Exception as e:  # noqa: BLE001 - a missing file or a YAML syntax error
-        raise UserError(f"{shown}: {_one_line(e)}") from None
+        stat = path.stat()
+        key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    except OSError:
+        key = None
+    if key is not None and key in _CACHE:
+        return copy.deepcopy(_CACHE[key])
+    raw = read_yaml(path, file=shown)
+    if isinstance(raw, dict):  # as pydrake's yaml_load: root keys starting with "_" are templates
+        raw = {k: v for k, v in raw.items() if not (isinstance(k, str) and k.startswith("_"))}
+    if not isinstance(raw, dict):
+        raise UserError(f"{shown}: top level: expected a mapping, got {raw!r}")
+    check_types(G1StationConfig, raw, file=shown)
     bad = _first_bad_field(G1StationConfig, raw, "", path)
     if bad is not None:
         raise UserError(f"{shown}: {bad}")
     try:
-        return yaml_load_typed(schema=G1StationConfig, filename=str(path))
+        cfg = yaml_load_typed(schema=G1StationConfig, filename=str(path))
     except Exception as e:  # noqa: BLE001 - what the field check above did not catch
         raise UserError(f"{shown}: {_one_line(e)}") from None
+    check_values(cfg, file=shown)
+    if key is not None:
+        _CACHE.clear()
+        _CACHE[key] = cfg
+        return copy.deepcopy(cfg)
+    return cfg
+
+
+# The last file loaded: (path, size, mtime_ns) -> its config (never handed out; copies are).
+_CACHE: dict = {}
+
+
+def check_values(cfg: G1StationConfig, *, file: str) -> None:
+    """Finiteness and ranges of a typed station config; one line naming the field."""
+    from common.envelope import D_MAX, K_MAX, check_gain_vector, check_gripper_angle
+
+    def num(value, field, **bounds):
+        return number(value, file=file, field=field, **bounds)
+
+    string(cfg.source_urdf, file=file, field="source_urdf", nonempty=True)
+    integer(cfg.max_mesh_faces, file=file, field="max_mesh_faces", lo=4, hi=10_000_000)
+    num(cfg.pelvis_height, "pelvis_height", lo=0.0, hi=3.0, lo_open=True, unit="m")
+    if not cfg.pd_gains:
+        raise UserError(f"{file}: pd_gains: needs at least one entry")
+    for i, g in enumerate(cfg.pd_gains):
+        string(g.prefix, file=file, field=f"pd_gains[{i}].prefix", nonempty=True)
+        num(g.kp, f"pd_gains[{i}].kp", lo=0.0, hi=1e5, lo_open=True, unit="N m/rad")
+        num(g.kd, f"pd_gains[{i}].kd", lo=0.0, hi=1e4, unit="N m s/rad")
+    gr = cfg.gripper
+    vector(gr.palm_size, 3, file=file, field="gripper.palm_size", lo=0.0, hi=1.0, lo_open=True)
+    vector(gr.finger_size, 3, file=file, field="gripper.finger_size", lo=0.0, hi=1.0, lo_open=True)
+    num(gr.palm_mass, "gripper.palm_mass", lo=0.0, hi=10.0, lo_open=True, unit="kg")
+    num(gr.finger_mass, "gripper.finger_mass", lo=0.0, hi=10.0, lo_open=True, unit="kg")
+    num(gr.hinge_x, "gripper.hinge_x", lo=-1.0, hi=1.0, unit="m")
+    num(gr.hinge_y, "gripper.hinge_y", lo=0.0, hi=1.0, unit="m")
+    lower = num(gr.finger_lower, "gripper.finger_lower", lo=-3.2, hi=3.2, unit="rad")
+    upper = num(gr.finger_upper, "gripper.finger_upper", lo=-3.2, hi=3.2, unit="rad")
+    if not lower < upper:
+        raise UserError(f"{file}: gripper.finger_lower: must be below finger_upper, got [{lower}, {upper}]")
+    num(gr.finger_effort, "gripper.finger_effort", lo=0.0, hi=1000.0, lo_open=True, unit="N m")
+    num(gr.finger_friction, "gripper.finger_friction", lo=0.0, hi=10.0)
+    num(gr.pad_modulus, "gripper.pad_modulus", lo=0.0, hi=1e12, lo_open=True, unit="Pa")
+    num(gr.tcp_x, "gripper.tcp_x", lo=-1.0, hi=1.0, unit="m")
+    num(cfg.plant.time_step, "plant.time_step", lo=0.0, hi=0.1, lo_open=True, unit="s")
+    c = cfg.control
+    num(c.diff_ik_period, "control.diff_ik_period", lo=0.0, hi=1.0, lo_open=True, unit="s")
+    num(c.gripper_ramp, "control.gripper_ramp", lo=0.0, hi=10.0, unit="s")
+    num(c.max_hand_speed, "control.max_hand_speed", lo=0.0, hi=10.0, lo_open=True, unit="m/s")
+    num(c.max_hand_rate, "control.max_hand_rate", lo=0.0, hi=50.0, lo_open=True, unit="rad/s")
+    num(c.posture_gain, "control.posture_gain", lo=0.0, hi=100.0)
+    for name, value, upper_bound in (("default_K", c.default_K, K_MAX), ("default_D", c.default_D, D_MAX)):
+        vector(value, 3, file=file, field=f"control.{name}")
+        check_gain_vector(value, name=name[-1], upper=upper_bound, where=f"{file}: control.{name}")
+    number(c.default_gripper_angle, file=file, field="control.default_gripper_angle")
+    check_gripper_angle(c.default_gripper_angle, where=f"{file}: control.default_gripper_angle")
+    im = cfg.impedance
+    num(im.period, "impedance.period", lo=0.0, hi=1.0, lo_open=True, unit="s")
+    num(im.virtual_mass, "impedance.virtual_mass", lo=0.0, hi=100.0, lo_open=True, unit="kg")
+    num(im.k_si_per_unit, "impedance.k_si_per_unit", lo=0.0, hi=1e4, lo_open=True)
+    num(im.d_si_per_unit, "impedance.d_si_per_unit", lo=0.0, hi=1e4, lo_open=True)
+    num(im.observer_gain, "impedance.observer_gain", lo=0.0, hi=1e4, lo_open=True, unit="1/s")
+    num(cfg.perception.min_label_confidence, "perception.min_label_confidence", lo=0.0, hi=1.0)
+    cam = cfg.camera
+    integer(cam.width, file=file, field="camera.width", lo=8, hi=8192)
+    integer(cam.height, file=file, field="camera.height", lo=8, hi=8192)
+    num(cam.fps, "camera.fps", lo=0.0, hi=1000.0, lo_open=True, unit="Hz")
+    near = num(cam.clipping_near, "camera.clipping_near", lo=0.0, lo_open=True, unit="m")
+    num(cam.clipping_far, "camera.clipping_far", lo=near, hi=1e4, lo_open=True, unit="m")
+    z_near = num(cam.z_near, "camera.z_near", lo=0.0, lo_open=True, unit="m")
+    num(cam.z_far, "camera.z_far", lo=z_near, hi=1e4, lo_open=True, unit="m")
+    vector(cfg.table_xyz, 3, file=file, field="table_xyz", lo=-10.0, hi=10.0, unit="m")
+    for joint, angle in cfg.default_posture.items():
+        num(angle, f"default_posture.{joint}", lo=-6.3, hi=6.3, unit="rad")
 
 
 def default_posture(cfg: G1StationConfig | None = None) -> dict:

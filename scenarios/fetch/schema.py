@@ -15,6 +15,16 @@ from pydrake.systems.sensors import CameraConfig
 
 from common.errors import UserError
 from common.paths import REPO
+from common.validation import (
+    check_types,
+    integer,
+    number,
+    one_line,
+    read_yaml,
+    shown,
+    string,
+    vector,
+)
 
 SCENARIO_DIR = REPO / "scenarios" / "fetch"
 
@@ -118,27 +128,76 @@ class FetchScenario:
 
 
 def load_scenario(path: str | Path, *, overrides: dict | None = None) -> FetchScenario:
-    """Loads a scenario YAML (then applies overrides {field: value}); errors name the file."""
+    """Loads a scenario YAML (then applies overrides {field: value}); errors name the file
+    and the field: the file must be UTF-8, every field has its type (no coercion:
+    `seed: "3"` is an error), and the numbers are finite and in range (`check_values`),
+    also after the overrides."""
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path}: no such scenario file")
+    file = shown(path)
+    raw = read_yaml(path, file=file)
+    if raw is not None:
+        check_types(FetchScenario, raw, file=file)
     try:
         scenario = yaml_load_typed(schema=FetchScenario, filename=str(path))
-    except RuntimeError as e:
-        raise UserError(f"{path}: {e}") from None
+    except Exception as e:  # noqa: BLE001 - any conversion error is the file's
+        raise UserError(f"{file}: {one_line(e) or type(e).__name__}") from None
     for key, value in (overrides or {}).items():
         if not hasattr(scenario, key):
-            raise UserError(f"{path}: unknown field {key!r}")
+            raise UserError(f"{file}: unknown field {key!r}")
         setattr(scenario, key, type(getattr(scenario, key))(value))
-    if scenario.layout not in ("generated", "single_table"):
-        raise UserError(f"{path}: layout must be 'generated' or 'single_table', got {scenario.layout!r}")
-    if scenario.agent not in ("expert", "replay"):
-        raise UserError(f"{path}: agent must be 'expert' or 'replay', got {scenario.agent!r}")
-    if scenario.plant.time_step <= 0 or scenario.plant.time_step > 0.01:
-        raise UserError(f"{path}: plant.time_step {scenario.plant.time_step} outside (0, 0.01] s")
-    if len(scenario.gains.arm_kp) != 7 or len(scenario.gains.arm_kd) != 7:
-        raise UserError(f"{path}: gains.arm_kp and gains.arm_kd need 7 entries")
+    check_values(scenario, file=file)
     return scenario
+
+
+# Seeds are in [0, MAX_SEED] (numpy's default_rng and Drake's RandomGenerator take them).
+MAX_SEED = 2**32 - 1
+# A gain above this is a typo (the stiffest shipped gain is 2e4).
+MAX_GAIN = 1.0e7
+
+
+def check_values(s: FetchScenario, *, file: str) -> None:
+    """Finite numbers, ranges, counts and camera sizes of a typed Fetch scenario; one line
+    naming the field."""
+    string(s.layout, file=file, field="layout", choices=("generated", "single_table"))
+    string(s.agent, file=file, field="agent", choices=("expert", "replay"))
+    integer(s.seed, file=file, field="seed", lo=0, hi=MAX_SEED)
+    if s.num_objects != -1:
+        integer(s.num_objects, file=file, field="num_objects (-1: drawn from the seed)", lo=1, hi=20)
+    number(s.plant.time_step, file=file, field="plant.time_step", lo=0.0, hi=0.01, lo_open=True, unit="s")
+    dt = s.plant.time_step
+    number(s.control_period, file=file, field="control_period", lo=dt, hi=1.0, unit="s")
+    number(s.decision_period, file=file, field="decision_period", lo=dt, hi=60.0, unit="s")
+    number(s.publish_period, file=file, field="publish_period", lo=0.0, hi=60.0, lo_open=True, unit="s")
+    number(s.max_sim_time, file=file, field="max_sim_time", lo=0.0, hi=1e5, lo_open=True, unit="s")
+    integer(s.max_steps, file=file, field="max_steps", lo=1, hi=10_000)
+    integer(s.dead_loop_repeats, file=file, field="dead_loop_repeats", lo=1, hi=10_000)
+    integer(s.dead_loop_no_progress, file=file, field="dead_loop_no_progress", lo=1, hi=10_000)
+    number(s.lenient_radius, file=file, field="lenient_radius", lo=0.0, hi=100.0, unit="m")
+    number(s.nav_speed, file=file, field="nav_speed", lo=0.0, hi=5.0, lo_open=True, unit="m/s")
+    number(s.nav_yaw_rate, file=file, field="nav_yaw_rate", lo=0.0, hi=10.0, lo_open=True, unit="rad/s")
+    g = s.gains
+    for key in ("base_kp", "base_kd", "yaw_kp", "yaw_kd", "torso_kp", "torso_kd", "head_kp", "head_kd",
+                "finger_kp", "finger_kd"):
+        lo_open = key.endswith("kp")
+        number(getattr(g, key), file=file, field=f"gains.{key}", lo=0.0, hi=MAX_GAIN, lo_open=lo_open)
+    vector(g.arm_kp, 7, file=file, field="gains.arm_kp", lo=0.0, hi=MAX_GAIN, lo_open=True)
+    vector(g.arm_kd, 7, file=file, field="gains.arm_kd", lo=0.0, hi=MAX_GAIN)
+    cam = s.camera
+    integer(cam.width, file=file, field="camera.width", lo=8, hi=8192)
+    integer(cam.height, file=file, field="camera.height", lo=8, hi=8192)
+    number(cam.fps, file=file, field="camera.fps", lo=0.0, hi=1000.0, lo_open=True, unit="Hz")
+    near = number(cam.clipping_near, file=file, field="camera.clipping_near", lo=0.0, lo_open=True, unit="m")
+    number(cam.clipping_far, file=file, field="camera.clipping_far", lo=near, hi=1e4, lo_open=True, unit="m")
+    z_near = number(cam.z_near, file=file, field="camera.z_near", lo=0.0, lo_open=True, unit="m")
+    number(cam.z_far, file=file, field="camera.z_far", lo=z_near, hi=1e4, lo_open=True, unit="m")
+    focal = cam.focal
+    for axis in ("x", "y"):
+        value = getattr(focal, axis, None)
+        if value is not None:
+            upper = 179.0 if isinstance(focal, CameraConfig.FovDegrees) else 1e6
+            number(value, file=file, field=f"camera.focal.{axis}", lo=0.0, hi=upper, lo_open=True)
 
 
 def list_scenarios() -> list[str]:

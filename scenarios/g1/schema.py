@@ -13,6 +13,9 @@ instance.
 
 import copy
 import dataclasses
+import functools
+import itertools
+import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +26,15 @@ from pydrake.common.yaml import yaml_load_typed
 
 from common.errors import UserError
 from common.paths import REPO
-from models.g1.config import G1StationConfig, default_posture
+from common.validation import (
+    check_types,
+    integer,
+    number,
+    optional_number,
+    read_yaml,
+    vector,
+)
+from models.g1.config import G1StationConfig, default_posture, load_station_config
 
 SCENARIO_DIR = REPO / "scenarios"
 
@@ -207,26 +218,29 @@ def _shown(path: Path) -> Path:
 
 
 def load_scenario_file(path: Path) -> Scenario:
-    """Loads a scenario YAML file; errors name the file and the field."""
+    """Loads a scenario YAML file; errors name the file and the field. The file must be
+    UTF-8; every field has its type (no coercion: `seed: "3"`, `xyz: "123"` are errors);
+    numbers are finite and in range (`validate`); every waypoint of the nominal instance is
+    within its arm's reach (`check_reach`)."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as e:
-        raise UserError(f"{_shown(path)}: {' '.join(str(e).split())}") from None
-    bad = _first_bad_field(Scenario, raw, "")
-    if bad is not None:
-        raise UserError(f"{_shown(path)}: {bad}")
+    where = _shown(path)
+    raw = read_yaml(path, file=str(where))
+    if raw is not None:
+        check_types(Scenario, raw, file=str(where))
     try:
         scenario = yaml_load_typed(schema=Scenario, filename=str(path))
-    except RuntimeError as e:
-        # Drake's yaml errors are one line and name the field (e.g. "YAML node of type
-        # Mapping (with size 3 and keys {...}) ... for field 'xyz'"); keep the first line.
-        first = str(e).strip().splitlines()[0]
-        raise UserError(f"{_shown(path)}: {first}") from None
-    except Exception as e:  # yaml syntax errors come from the parser as other types
-        first = " ".join(str(e).split())
-        raise UserError(f"{_shown(path)}: {first}") from None
+    except Exception as e:  # noqa: BLE001 - any conversion error is the file's
+        # Find the field (Drake's messages name only the leaf, if anything); else keep the
+        # first line of Drake's message.
+        bad = _first_bad_field(Scenario, raw, "")
+        if bad is not None:
+            raise UserError(f"{where}: {bad}") from None
+        first = " ".join((str(e).strip().splitlines() or [type(e).__name__])[0].split())
+        raise UserError(f"{where}: {first}") from None
     validate(scenario, path)
+    # Where it came from, for errors found later (sample_instance); not a field.
+    scenario._source = str(where)
+    check_reach(scenario, file=str(where))
     return scenario
 
 
@@ -267,8 +281,187 @@ def _first_bad_field(schema, raw, where: str) -> str | None:
 
 
 
+# Bounds of the plain numbers of a scenario (validate / check_values). Generous: they
+# catch typos and absurd values (an object 50 m away, a 1e9 s run), not taste.
+# Largest duration and time of any waypoint or gripper event [s].
+MAX_TIME = 3600.0
+# Largest |coordinate| of an object or waypoint position relative to its frame [m].
+MAX_OFFSET = 5.0
+# Largest |angle| of an rpy entry or a posture joint [rad].
+MAX_ANGLE = 2 * math.pi
+# Seeds are in [0, MAX_SEED] (what numpy and Drake's RandomGenerator both take).
+MAX_SEED = 2**32 - 1
+# Randomization: field -> largest value (all >= 0). light_direction below 1 keeps the light
+# pointing down (its z stays < 0); light_intensity is [min, max] inside [0, MAX_LIGHT].
+RANDOMIZATION_MAX = {"camera_xyz": 0.1, "camera_rpy": 0.5, "object_xy": 0.2, "object_yaw": math.pi,
+                     "arm_joints": 0.5}
+MAX_LIGHT = 10.0
+# Outcome checks: largest force bound [N].
+MAX_FORCE = 1.0e4
+
+
+
+def check_values(s: Scenario, *, file: str) -> None:
+    """Finite numbers, ranges and vector lengths of a typed scenario, one line naming the
+    field. (Types were checked on the raw file; this also checks a Scenario built in code.)"""
+    integer(s.seed, file=file, field="seed", lo=0, hi=MAX_SEED)
+    number(s.duration, file=file, field="duration", lo=0.0, hi=MAX_TIME, lo_open=True, unit="s")
+    for i, o in enumerate(s.objects):
+        vector(o.xyz, 3, file=file, field=f"objects[{i}].xyz", lo=-MAX_OFFSET, hi=MAX_OFFSET, unit="m")
+        vector(o.rpy, 3, file=file, field=f"objects[{i}].rpy", lo=-MAX_ANGLE, hi=MAX_ANGLE, unit="rad")
+    for joint, angle in s.initial_posture.items():
+        number(angle, file=file, field=f"initial_posture.{joint}", lo=-MAX_ANGLE, hi=MAX_ANGLE, unit="rad")
+    for side in ("left", "right"):
+        arm = s.arm(side)
+        for i, w in enumerate(arm.waypoints):
+            f = f"{side}.waypoints[{i}]"
+            if isinstance(w.t, float) and math.isnan(w.t):
+                raise UserError(f"{file}: {f}.t: every waypoint needs a time t")
+            number(w.t, file=file, field=f"{f}.t", lo=-MAX_TIME, hi=MAX_TIME, unit="s")
+            vector(w.xyz, 3, file=file, field=f"{f}.xyz", lo=-MAX_OFFSET, hi=MAX_OFFSET, unit="m")
+            vector(w.rpy, 3, file=file, field=f"{f}.rpy", lo=-MAX_ANGLE, hi=MAX_ANGLE, unit="rad")
+        for key in ("close_at", "open_at"):
+            vector(getattr(arm, key), None, file=file, field=f"{side}.{key}", lo=-MAX_TIME, hi=MAX_TIME, unit="s")
+    r = s.randomization
+    for key, upper in RANDOMIZATION_MAX.items():
+        number(getattr(r, key), file=file, field=f"randomization.{key}", lo=0.0, hi=upper)
+    number(r.light_direction, file=file, field="randomization.light_direction", lo=0.0, hi=1.0, hi_open=True)
+    lo, hi = vector(r.light_intensity, 2, file=file, field="randomization.light_intensity", lo=0.0, hi=MAX_LIGHT)
+    if lo > hi:
+        raise UserError(f"{file}: randomization.light_intensity: needs [min, max] with min <= max, got [{lo}, {hi}]")
+    for i, c in enumerate(s.outcomes):
+        f = f"outcomes[{i}]"
+        for key in ("min", "max"):
+            optional_number(getattr(c, key), file=file, field=f"{f}.{key}", lo=0.0, hi=MAX_FORCE, unit="N")
+        number(c.fraction, file=file, field=f"{f}.fraction", lo=0.0, hi=1.0)
+        number(c.radius, file=file, field=f"{f}.radius", lo=0.0, hi=MAX_OFFSET, lo_open=True, unit="m")
+        number(c.max_tilt_deg, file=file, field=f"{f}.max_tilt_deg", lo=0.0, hi=180.0, unit="deg")
+        number(c.height, file=file, field=f"{f}.height", lo=0.0, hi=MAX_OFFSET, unit="m")
+        number(c.hold, file=file, field=f"{f}.hold", lo=0.0, hi=MAX_TIME, unit="s")
+        number(c.max_slip, file=file, field=f"{f}.max_slip", lo=0.0, hi=MAX_OFFSET, unit="m")
+        if c.window:
+            vector(c.window, 2, file=file, field=f"{f}.window", lo=-MAX_TIME, hi=MAX_TIME, unit="s")
+
+
+
+@dataclass(frozen=True)
+class _ArmKinematics:
+    plant: object
+    context: object
+    # side -> (the shoulder pitch joint, the sum of the link lengths shoulder -> hand point H).
+    reach: dict
+
+
+
+@functools.lru_cache(maxsize=4)
+def _kinematics(pelvis_height: float) -> _ArmKinematics:
+    """The G1 alone (models/g1/robot.py's add_g1, no actuators) for forward kinematics, and
+    each arm's reach: the sum of the distances between successive joint origins from the
+    shoulder pitch joint to the hand point H (`{side}_hand`, between the fingers). Each
+    distance is fixed in its link, so the sum does not depend on the posture: no hand point
+    can be farther than that from the shoulder (0.547 m for the station's G1)."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from models.g1.robot import add_g1, arm_joint_names
+
+    plant = MultibodyPlant(0.0)
+    add_g1(plant, G1StationConfig(pelvis_height=pelvis_height), actuators=False)  # reads only pelvis_height
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    reach = {}
+    for side in ("left", "right"):
+        names = arm_joint_names(side)
+        points = [plant.GetJointByName(n).frame_on_child().CalcPoseInWorld(context).translation() for n in names]
+        points.append(plant.GetFrameByName(f"{side}_hand").CalcPoseInWorld(context).translation())
+        length = float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(points)))
+        reach[side] = (plant.GetJointByName(names[0]), length)
+    return _ArmKinematics(plant=plant, context=context, reach=reach)
+
+
+
+def arm_reach(side: str, cfg: G1StationConfig | None = None) -> float:
+    """The largest distance [m] from the `side` shoulder (pitch joint) to its hand point."""
+    cfg = cfg if cfg is not None else load_station_config()
+    return _kinematics(float(cfg.pelvis_height)).reach[side][1]
+
+
+
+def waypoint_positions(scenario: Scenario, *, object_offsets: dict, posture: dict,
+                       cfg: G1StationConfig) -> dict:
+    """side -> (p_WS shoulder position, [p_WH of each waypoint]) for the instance given by
+    `object_offsets` and `posture`, resolved as diagrams/g1/pipeline.py: motion_plans
+    resolves them (table, objects at their sampled poses, hands at the initial posture)."""
+    from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+
+    from models.g1.scene import resolve_frame_pose
+
+    kin = _kinematics(float(cfg.pelvis_height))
+    plant, context = kin.plant, kin.context
+    q = np.zeros(plant.num_positions())
+    for joint, angle in posture.items():
+        if plant.HasJointNamed(joint):
+            q[plant.GetJointByName(joint).position_start()] = angle
+    plant.SetPositions(context, q)
+    hands = {f"{side}_hand": plant.GetFrameByName(f"{side}_hand").CalcPoseInWorld(context) for side in ("left", "right")}
+    X_WT = RigidTransform(cfg.table_xyz)
+    X_WO = {}
+    for o in scenario.objects:
+        dxyz, drpy = object_offsets.get(o.name, ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+        X_FO = RigidTransform(RollPitchYaw(np.add(o.rpy, drpy)), np.add(o.xyz, dxyz))
+        X_WO[o.name] = resolve_frame_pose(o.relative_to, table=X_WT, objects={}, hands=hands).multiply(X_FO)
+    result = {}
+    for side in ("left", "right"):
+        shoulder = kin.reach[side][0].frame_on_child().CalcPoseInWorld(context).translation()
+        points = []
+        for w in scenario.arm(side).waypoints:
+            X_WF = resolve_frame_pose(w.relative_to, table=X_WT, objects=X_WO, hands=hands)
+            if w.turn_with_frame:
+                full = X_WO.get(w.relative_to, X_WF)
+                Rz = RotationMatrix.MakeZRotation(RollPitchYaw(full.rotation()).yaw_angle())
+                X_WF = RigidTransform(Rz, X_WF.translation())
+            points.append(X_WF.multiply(np.asarray(w.xyz, dtype=float)))
+        result[side] = (shoulder, points)
+    return result
+
+
+
+def check_reach(scenario: Scenario, *, file: str, object_offsets: dict | None = None,
+                posture: dict | None = None, cfg: G1StationConfig | None = None, seed: int | None = None) -> None:
+    """Every waypoint within its arm's reach (`arm_reach`) from its shoulder, for the
+    nominal instance (default) or the given one; else one line naming the file, the arm,
+    the waypoint and the distance. Also: the initial posture's joints exist on the G1 and,
+    for the nominal instance, lie inside their limits."""
+    cfg = cfg if cfg is not None else load_station_config()
+    kin = _kinematics(float(cfg.pelvis_height))
+    nominal = posture is None
+    if nominal:
+        posture = {**default_posture(cfg), **scenario.initial_posture}
+        for joint in scenario.initial_posture:
+            if not kin.plant.HasJointNamed(joint):
+                raise UserError(f"{file}: initial_posture.{joint}: no joint of that name on the G1")
+        for joint, angle in posture.items():
+            if kin.plant.HasJointNamed(joint):
+                j = kin.plant.GetJointByName(joint)
+                lo, hi = j.position_lower_limits()[0], j.position_upper_limits()[0]
+                if not lo <= angle <= hi:
+                    raise UserError(f"{file}: initial_posture.{joint}: {angle:.3f} outside the joint limits "
+                                    f"[{lo:.3f}, {hi:.3f}] rad")
+    resolved = waypoint_positions(scenario, object_offsets=object_offsets or {}, posture=posture, cfg=cfg)
+    which = "nominal instance" if seed is None else f"instance of seed {seed}"
+    for side, (shoulder, points) in resolved.items():
+        reach = kin.reach[side][1]
+        for i, p in enumerate(points):
+            d = float(np.linalg.norm(p - shoulder))
+            if not d <= reach:
+                raise UserError(
+                    f"{file}: {side}.waypoints[{i}]: {d:.3f} m from the {side} shoulder in the {which}, "
+                    f"beyond the {side} arm's reach of {reach:.3f} m")
+
+
+
 def validate(s: Scenario, path: Path) -> None:
     where = _shown(path)
+    check_values(s, file=str(where))
     names = [o.name for o in s.objects]
     if len(set(names)) != len(names):
         raise UserError(f"{where}: objects: duplicate object name in {names}")
@@ -339,6 +532,9 @@ def sample_instance(scenario: Scenario, seed: int | None = None, *, nominal: boo
     `nominal=True` applies no randomization at all. `cfg` is the station configuration
     whose default_posture the scenario's initial_posture overrides (default: the file)."""
     seed = scenario.seed if seed is None else int(seed)
+    source = getattr(scenario, "_source", "scenario")
+    if not 0 <= seed <= MAX_SEED:
+        raise UserError(f"{source}: seed: {seed} outside [0, {MAX_SEED}]")
     r = scenario.randomization if not nominal else Randomization(
         camera_xyz=0, camera_rpy=0, object_xy=0, object_yaw=0, arm_joints=0,
         light_intensity=[1.0, 1.0], light_direction=0)
@@ -358,6 +554,8 @@ def sample_instance(scenario: Scenario, seed: int | None = None, *, nominal: boo
     intensity = float(rng.uniform(*r.light_intensity))
     d = np.array([0.3, 0.2, -1.0]) + rng.uniform(-r.light_direction, r.light_direction, 3)
     d /= np.linalg.norm(d)
+    check_reach(scenario, file=source, object_offsets=offsets, posture=posture, cfg=cfg,
+                seed=None if nominal else seed)
     return Instance(scenario=scenario, seed=seed, object_offsets=offsets, initial_posture=posture,
                     camera_offset=cam, light_intensity=intensity, light_direction=tuple(d))
 
