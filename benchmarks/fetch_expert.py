@@ -13,11 +13,11 @@ about one minute of wall time per episode on one core; use --episodes to bound i
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
+from common.jsonio import dumps
 from common.paths import REPO as ROOT
 
 
@@ -97,13 +97,13 @@ def main(argv=None) -> int:
             with ProcessPoolExecutor(max_workers=args.jobs) as pool:
                 for r in pool.map(run_one, seeds, [args.scenario] * len(seeds)):
                     rows.append(r)
-                    fh.write(json.dumps(r) + "\n"); fh.flush()
+                    fh.write(dumps(r) + "\n"); fh.flush()
                     print(f"seed {r['seed']}: strict={r['success_strict']} steps={r['steps']} {r.get('error', '')}", flush=True)
         else:
             for seed in seeds:
                 r = run_one(seed, args.scenario)
                 rows.append(r)
-                fh.write(json.dumps(r) + "\n"); fh.flush()
+                fh.write(dumps(r) + "\n"); fh.flush()
                 print(f"seed {seed}: strict={r['success_strict']} lenient={r['success_lenient']} "
                       f"steps={r['steps']} sim={r['sim_time']:.1f}s wall={r['wall_time']:.1f}s "
                       f"cpu={r.get('cpu_time', 0):.1f}s {r.get('error', '')}",

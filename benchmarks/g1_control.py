@@ -12,12 +12,12 @@ active arms, same gripper angle (`baseline_success`).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 from dataclasses import replace
 from pathlib import Path
 
+from common.jsonio import write_json
 from diagrams.g1.run import run_instance
 from diagrams.g1.pipeline import ParameterSource
 from scenarios.g1.outcomes import active_arms
@@ -127,8 +127,7 @@ def main() -> int:
         if r["failure"]:
             print(f"note: {r['task']} ({r['arm']}) with validated gains failed: {r['failure']}")
     if args.out:
-        args.out.write_text(json.dumps({"baseline": {"K": K_b, "D": D_b}, "seeds": args.seeds, "rows": rows},
-                                       indent=2) + "\n")
+        write_json(args.out, {"baseline": {"K": K_b, "D": D_b}, "seeds": args.seeds, "rows": rows})
     return 0
 
 

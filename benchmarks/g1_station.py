@@ -13,13 +13,13 @@ outcome checks, so a faster setting that breaks the physics shows up here.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
 import sys
 from pathlib import Path
 
+from common.jsonio import write_json
 from diagrams.g1.run import run_instance
 from diagrams.g1.pipeline import ParameterSource
 from models.g1.config import load_station_config
@@ -67,8 +67,8 @@ def main() -> int:
     worst = min(r["real_time_factor_median"] for r in rows)
     print(f"median over scenarios: {overall:.2f} (goal >= 2); slowest scenario {worst:.2f}")
     if args.out:
-        args.out.write_text(json.dumps({"time_step": cfg.plant.time_step, "rows": rows,
-                                        "median_real_time_factor": overall}, indent=2) + "\n")
+        write_json(args.out, {"time_step": cfg.plant.time_step, "rows": rows,
+                              "median_real_time_factor": overall})
     return 0
 
 

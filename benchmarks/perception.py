@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import UserError
+from common.jsonio import dumps, write_json
 from vlm.g1.seeds import check_range
 
 log = logging.getLogger("perception")
@@ -97,8 +98,8 @@ def cached_sets(args):
             for i, (kind, rgb, rec) in enumerate(cases):
                 name = f"{kind}_{rec['seed']}.png"
                 Image.fromarray(rgb).save(cache / name)
-                f.write(json.dumps({"kind": kind, "file": name, "record": rec}) + "\n")
-        meta.write_text(json.dumps(key))
+                f.write(dumps({"kind": kind, "file": name, "record": rec}) + "\n")
+        meta.write_text(dumps(key))
     return cases, render_s
 
 
@@ -219,7 +220,7 @@ def main(argv=None) -> int:
         return 0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(out, result)
     conf = Path(args.confusion) if args.confusion else out.with_name(out.stem + "_confusion.png")
     plot_confusion(result, conf)
     lc, la = result["latency_ms"]["classification"], result["latency_ms"]["classification_and_retrieval"]

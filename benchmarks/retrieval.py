@@ -19,16 +19,15 @@ Seeds are fixed; FAISS searches run single-threaded (builds use every core).
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import sys
 import time
 from collections import defaultdict
-from pathlib import Path
 
 import numpy as np
 
+from common.jsonio import write_json
 from rag.abstention import MODES
 from rag.calibration import CALIBRATION_SPLIT, TEST_SPLIT, load_paraphrases
 from rag.index import IndexConfig, VectorIndex
@@ -281,7 +280,7 @@ def main(argv=None) -> int:
         for ex in report["test split"][mode]["accepted_wrong_examples"]:
             print(f"  [{mode}] {ex['text']!r}: expected {ex['expected']}, got {ex['got']}")
     if args.out:
-        Path(args.out).write_text(json.dumps(report, indent=2))
+        write_json(args.out, report)
         print(f"wrote {args.out}", file=sys.stderr)
     return 0
 

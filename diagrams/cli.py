@@ -13,32 +13,62 @@ import sys
 from pathlib import Path
 
 from common.errors import UserError
-from scenarios.catalog import all_scenarios, check_known
+from common.options import MAX_STEPS_MAX, check_duration, check_int, check_seed
+from scenarios.catalog import all_scenarios, resolve
 
 
 def cmd_list(args) -> int:
+    """One scenario per line; with --descriptions, a file that does not load prints its one-line
+    error (stderr) instead of a description, the others still print, and the exit code is 2."""
     from scenarios.fetch.schema import load_scenario as load_fetch
-    from scenarios.fetch.schema import scenario_path
-    from scenarios.g1.schema import load_scenario as load_g1
+    from scenarios.g1.schema import load_scenario_file as load_g1
 
+    broken = 0
     for name in all_scenarios():
-        if args.verbose_list:
-            description = (load_g1(name) if name.startswith("g1/") else load_fetch(scenario_path(name))).description
-            print(f"{name}\t{description.strip()}")
-        else:
+        if not args.verbose_list:
             print(name)
-    return 0
+            continue
+        ref = resolve(name)
+        try:
+            description = (load_g1 if ref.robot == "g1" else load_fetch)(ref.path).description
+        except UserError as e:
+            broken += 1
+            print(name)
+            print(f"error: {e}", file=sys.stderr)
+            continue
+        print(f"{name}\t{' '.join(description.split())}")
+    return 2 if broken else 0
+
+
+# Options of `run` that only one robot reads: flag -> (attribute, the value that means "not given").
+G1_ONLY = {"--duration": ("duration", None), "--label": ("label", None), "--vlm": ("vlm", None),
+           "--trust-remote-code": ("trust_remote_code", False), "--gains": ("gains", None),
+           "--gripper-angle": ("gripper_angle", None)}
+FETCH_ONLY = {"--agent": ("agent", None), "--max-steps": ("max_steps", None)}
+
+
+def check_run_options(args, robot: str) -> None:
+    """Options of the other robot are an error, not ignored; numeric options within limits."""
+    other = FETCH_ONLY if robot == "g1" else G1_ONLY
+    given = [flag for flag, (attr, unset) in other.items() if getattr(args, attr, unset) != unset]
+    if given:
+        raise UserError(f"{args.name} is a {'G1' if robot == 'g1' else 'Fetch'} scenario: "
+                        f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} not apply to it")
+    check_seed(args.seed)
+    check_duration(args.duration)
+    check_int(args.max_steps, "--max-steps", lo=1, hi=MAX_STEPS_MAX)
 
 
 def cmd_run(args) -> int:
-    check_known(args.name)
-    if args.name.startswith("fetch/"):
+    ref = resolve(args.name)
+    check_run_options(args, ref.robot)
+    if ref.robot == "fetch":
         from diagrams.fetch.cli import run_fetch
 
-        return int(run_fetch(args.name, args))
+        return int(run_fetch(ref, args))
     from diagrams.g1.cli import run_g1
 
-    return run_g1(args)
+    return run_g1(args, ref)
 
 
 DIAGRAM_FORMATS = (".svg", ".dot")
@@ -93,7 +123,8 @@ def register(subparsers) -> None:
     p.set_defaults(func=cmd_list)
 
     p = subparsers.add_parser("run", help="simulate a scenario (and record it)")
-    p.add_argument("name", help="scenario name, e.g. g1/apply_pressure or fetch/pick_place (see `list`)")
+    p.add_argument("name", help="scenario name, e.g. g1/apply_pressure or fetch/pick_place (see `list`), "
+                   "or the path of your own scenario YAML file")
     p.add_argument("--record", metavar="DIR", help="write recording.html, summary.json and the run's logs to DIR")
     p.add_argument("--seed", type=int, metavar="N", help="randomization / episode seed (default: the scenario's)")
     g1 = p.add_argument_group("g1/... scenarios")
@@ -107,7 +138,7 @@ def register(subparsers) -> None:
     g1.add_argument("--gripper-angle", action="append", metavar="[ARM:]RAD",
                     help="pin the gripper closing angle in radians (e.g. right:0.22); repeatable")
     fetch = p.add_argument_group("fetch/... scenarios")
-    fetch.add_argument("--agent", default="expert", help="the deciding agent (default %(default)s)")
+    fetch.add_argument("--agent", default=None, help="the deciding agent: expert or replay (default: the scenario's)")
     fetch.add_argument("--max-steps", type=int, default=None, help="decision limit per episode")
     p.set_defaults(func=cmd_run)
 

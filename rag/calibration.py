@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import UserError
+from common.jsonio import dumps
 from rag.abstention import CALIBRATION_SPLIT, MODES, NO_ABSTENTION, fingerprints
 from rag.schema import REPO_ROOT
 
@@ -181,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
 
     retriever = Retriever(impedance=load_impedance(), gripper=load_gripper(), thresholds=NO_ABSTENTION)
     result = run(retriever=retriever)
-    print(json.dumps(result, indent=2))
+    print(dumps(result, indent=2))
     if args.write:
         write_module(result)
         print(f"wrote {THRESHOLDS_MODULE}", file=sys.stderr)

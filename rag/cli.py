@@ -14,9 +14,9 @@ model load is not included).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
+from common.jsonio import dumps
 from rag.index import INDEX_KINDS
 
 MODE_CHOICES = {"two-stage": "two_stage", "one-stage": "one_stage"}
@@ -75,6 +75,5 @@ def handle(args) -> int:
     else:
         retriever = default_retriever(args.index)
     result = retriever.retrieve(args.text, mode=MODE_CHOICES[args.mode])
-    json.dump(result_json(retriever, result), sys.stdout)
-    sys.stdout.write("\n")
+    sys.stdout.write(dumps(result_json(retriever, result)) + "\n")
     return 0

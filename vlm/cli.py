@@ -16,13 +16,14 @@ excluded). A corrupt or unreadable image ends the command with one line naming i
 """
 from __future__ import annotations
 
-import json
 import logging
 import sys
 import time
 from pathlib import Path
 
 from common.errors import UserError
+from common.jsonio import dumps
+from common.options import check_count, check_float, check_int, check_seed
 
 log = logging.getLogger(__name__)
 
@@ -68,12 +69,11 @@ def register(subparsers) -> None:
 def cmd_dataset(args) -> int:
     from vlm.g1.dataset import generate
 
-    if args.n <= 0:
-        raise UserError(f"--n must be > 0, got {args.n}")
-    if not 0.0 <= args.occlusion <= 1.0:
-        raise UserError(f"--occlusion must be in [0, 1], got {args.occlusion}")
-    if not args.spread >= 0.0:
-        raise UserError(f"--spread must be >= 0, got {args.spread}")
+    check_count(args.n, "--n")
+    check_seed(args.seed)
+    check_seed(args.seed + args.n - 1, "--seed + --n - 1")
+    check_float(args.occlusion, "--occlusion", lo=0.0, hi=1.0)
+    check_float(args.spread, "--spread", lo=0.0, hi=10.0)
     m = generate(n=args.n, seed=args.seed, out=Path(args.out), spread=args.spread, occlusion=args.occlusion,
                  full=args.full, progress=sys.stderr.isatty())
     print(f"wrote {args.n} images ({m['split']} seeds {m['first_seed']}..{m['last_seed']}) to {args.out}: "
@@ -85,8 +85,11 @@ def cmd_train(args) -> int:
     from vlm.embedded import WEIGHTS
     from vlm.train import CARD, train
 
-    if args.epochs <= 0 or args.batch <= 0:
-        raise UserError("--epochs and --batch must be > 0")
+    check_int(args.epochs, "--epochs", lo=1, hi=1000)
+    check_int(args.batch, "--batch", lo=1, hi=4096)
+    check_float(args.lr, "--lr", lo=0.0, hi=1.0, lo_open=True)
+    check_seed(args.seed)
+    check_int(args.threads, "--threads", lo=1, hi=64)
     meta = train(data=[Path(d) for d in args.data], val=[Path(d) for d in args.val], epochs=args.epochs,
                  batch=args.batch, lr=args.lr, seed=args.seed, threads=min(2, args.threads),
                  out=Path(args.out) if args.out else WEIGHTS, card=Path(args.card) if args.card else CARD)
@@ -142,8 +145,7 @@ def cmd_perceive(args) -> int:
         t0 = time.perf_counter()
         outcome = classifier.classify(rgb)
         ms = 1e3 * (time.perf_counter() - t0)
-        json.dump(perception_json(name, outcome, retriever, min_confidence=args.min_confidence, perceive_ms=ms),
-                  sys.stdout)
-        sys.stdout.write("\n")
+        sys.stdout.write(dumps(perception_json(name, outcome, retriever, min_confidence=args.min_confidence,
+                                               perceive_ms=ms)) + "\n")
         sys.stdout.flush()
     return 0

@@ -17,6 +17,8 @@ import logging
 from pathlib import Path
 
 from common.errors import UserError
+from common.jsonio import dumps
+from common.options import check_int
 from common.paths import REPO
 from scenarios.fetch.schema import scenario_path
 
@@ -35,25 +37,30 @@ def _episode(scenario, seed: int):
         raise UserError(f"seed {seed}: {e}") from None
 
 
-def run_fetch(name: str, args) -> int:
-    """Runs one episode; see the module docstring for the arguments read from `args`."""
+def run_fetch(name, args) -> int:
+    """Runs one episode of `name` (fetch/NAME, a YAML file's path, or a resolved
+    scenarios.catalog.ScenarioRef); see the module docstring for what is read from `args`."""
     from diagrams.fetch.run import run_episode
+    from scenarios.catalog import resolve
     from scenarios.fetch.schema import load_scenario
 
-    path = scenario_path(name)
+    ref = resolve(name) if isinstance(name, str) else name
+    path = ref.path
     overrides = {}
     for key in ("agent", "seed", "max_steps"):
         value = getattr(args, key, None)
         if value is not None:
             overrides[key] = value
     scenario = load_scenario(path, overrides=overrides)
+    if scenario.layout == "single_table" and getattr(args, "seed", None) is not None:
+        raise UserError(f"{ref.name}: --seed does not apply (layout single_table is one fixed room)")
     stem = path.stem
-    out = getattr(args, "record", None)
-    out_dir = Path(out) if out else ROOT / "out" / "fetch" / f"{stem}_{scenario.seed}"
     episode = _episode(scenario, scenario.seed)
-    log.info("fetch/%s seed %d: %s", stem, scenario.seed, episode.instruction)
+    out = getattr(args, "record", None)
+    out_dir = Path(out) if out else ROOT / "out" / "fetch" / f"{stem}_{episode.seed}"
+    log.info("%s seed %d: %s", ref.name, episode.seed, episode.instruction)
     summary = run_episode(episode=episode, scenario=scenario, out_dir=out_dir, record=True)
-    print(f"fetch/{stem} seed {scenario.seed}: strict={summary['success_strict']} "
+    print(f"{ref.name} seed {episode.seed}: strict={summary['success_strict']} "
           f"lenient={summary['success_lenient']} steps={summary['steps']} "
           f"sim={summary['sim_time']:.1f}s rtf={summary['real_time_factor']} -> {out_dir}")
     return 0 if summary["success_strict"] else 1
@@ -114,17 +121,20 @@ def export_owmm(*, episodes: int, split: str, out: Path, scenario_name: str = "p
             if s["success_strict"]:  # only successful expert episodes become training data
                 n_ok += 1
                 for sample in samples:
-                    fh.write(json.dumps(sample) + "\n")
+                    fh.write(dumps(sample) + "\n")
                     n_samples += 1
             print(f"seed {seed}: strict={s['success_strict']} decisions={len(samples)}", flush=True)
     result = {"episodes": episodes, "successful": n_ok, "samples": n_samples, "file": str(jsonl)}
-    print(json.dumps(result))
+    print(dumps(result))
     return result
 
 
 def _export_handler(args) -> int:
-    if args.episodes < 1:
-        raise UserError(f"--episodes must be at least 1, got {args.episodes}")
+    from scenarios.fetch.homes import SPLIT_SIZE
+
+    check_int(args.episodes, "--episodes", lo=1, hi=SPLIT_SIZE)
+    # A negative offset, or one past the split's end, would take seeds of another split.
+    check_int(args.offset, "--offset", lo=0, hi=SPLIT_SIZE - args.episodes)
     export_owmm(episodes=args.episodes, split=args.split, out=Path(args.out), scenario_name=args.scenario,
                 offset=args.offset)
     return 0

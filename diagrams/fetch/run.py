@@ -1,7 +1,8 @@
 """Runs one Fetch episode: builds the top-level diagram (diagrams/fetch/pipeline.py, which
 renders the pose graph with the station), simulates until the episode monitor ends it, and
 writes summary.json, steps.jsonl, frames/, ego/ and (when recording) recording.html, also
-when the run fails part-way. Results are read from the diagram's exported output ports
+when the run fails part-way or is interrupted (Ctrl-C, SIGTERM; summary `status`). JSON goes
+through common/jsonio.py (valid JSON: non-finite numbers become null). Results are read from the diagram's exported output ports
 (`flags`, `status`, `action`).
 
 `example_diagram()` is the built diagram of fetch/quick with the expert (for drawing it).
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.jsonio import append_jsonl, write_json
 from diagrams.fetch.pipeline import build_fetch_pipeline
 from scenarios.fetch.homes import Episode
 from scenarios.fetch.schema import FetchScenario
@@ -29,8 +31,11 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
                 record: bool = False, log=None, on_decision=None) -> dict:
     """Builds the top-level diagram (which renders the pose graph), simulates until the
     monitor ends the episode, and returns the summary. With `out_dir`: writes summary.json, steps.jsonl,
-    frames/, ego/ and (with `record`) recording.html, also when the run fails part-way."""
-    import json
+    frames/, ego/ and (with `record`) recording.html, also when the run fails part-way or is
+    interrupted (KeyboardInterrupt: Ctrl-C, or SIGTERM through app.py; also during the build);
+    the summary's `status` is then "failed" or "interrupted" and the exception is re-raised
+    with its `partial_results` attribute naming out_dir."""
+    import contextlib
     import time as _time
 
     from pydrake.systems.analysis import Simulator
@@ -61,81 +66,118 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
 
             Image.fromarray(obs.rgb).save(out_dir / "ego" / f"step_{action.seq:02d}.png")
             with open(out_dir / "steps.jsonl", "a") as fh:
-                fh.write(json.dumps(entry) + "\n")
+                append_jsonl(fh, entry)
 
-    meshcat = None
-    if record and out_dir is not None:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
-    policy = policy if policy is not None else make_policy(scenario)
-    t_build = _time.time()
-    pipeline = build_fetch_pipeline(episode=episode, scenario=scenario, policy=policy, meshcat=meshcat,
-                                    on_decision=on_decision)
-    diagram, visualizer = pipeline.diagram, pipeline.visualizer
-    if out_dir is not None:
-        from PIL import Image
-
-        for f in pipeline.scene_frames.frames:
-            Image.fromarray(f.rgb).save(out_dir / "frames" / f"frame_{f.index}.png")
-        (out_dir / "frames" / "frames.json").write_text(json.dumps(
-            [{"index": f.index, "kind": f.spec.kind, "base": f.spec.base, "head": f.spec.head,
-              "X_WC": np.round(f.X_WC, 6).tolist()} for f in pipeline.scene_frames.frames], indent=1))
-    build_time = _time.time() - t_build
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    flags_port, status_port, action_port = (diagram.GetOutputPort(n) for n in ("flags", "status", "action"))
-
-    def monitor(root_context):
-        flags = flags_port.Eval(root_context)
-        return EventStatus.ReachedTermination(diagram, flags.done_reason) if flags.done \
-            else EventStatus.Succeeded()
-
-    simulator.set_monitor(monitor)
-    if visualizer is not None:
-        visualizer.StartRecording(False)
+    meshcat = visualizer = context = None
+    ports = None
+    stage = "build"
     error = ""
-    t0 = _time.time()
-    c0 = _time.process_time()
+    t_build = _time.time()
+    build_time = 0.0
+    t0 = c0 = None
     try:
+        if record and out_dir is not None:
+            from pydrake.geometry import Meshcat
+
+            meshcat = Meshcat()
+        policy = policy if policy is not None else make_policy(scenario)
+        pipeline = build_fetch_pipeline(episode=episode, scenario=scenario, policy=policy, meshcat=meshcat,
+                                        on_decision=on_decision)
+        diagram, visualizer = pipeline.diagram, pipeline.visualizer
+        if out_dir is not None:
+            from PIL import Image
+
+            for f in pipeline.scene_frames.frames:
+                Image.fromarray(f.rgb).save(out_dir / "frames" / f"frame_{f.index}.png")
+            write_json(out_dir / "frames" / "frames.json",
+                       [{"index": f.index, "kind": f.spec.kind, "base": f.spec.base, "head": f.spec.head,
+                         "X_WC": np.round(f.X_WC, 6)} for f in pipeline.scene_frames.frames], indent=1)
+        build_time = _time.time() - t_build
+        simulator = Simulator(diagram)
+        context = simulator.get_mutable_context()
+        ports = tuple(diagram.GetOutputPort(n) for n in ("flags", "status", "action"))
+        flags_port = ports[0]
+
+        def monitor(root_context):
+            flags = flags_port.Eval(root_context)
+            return EventStatus.ReachedTermination(diagram, flags.done_reason) if flags.done \
+                else EventStatus.Succeeded()
+
+        simulator.set_monitor(monitor)
+        if visualizer is not None:
+            visualizer.StartRecording(False)
+        stage = "simulation"
+        t0 = _time.time()
+        c0 = _time.process_time()
         simulator.Initialize()
         simulator.AdvanceTo(scenario.max_sim_time + 1.0)
-    except BaseException as e:  # write what we have (also on Ctrl-C), then re-raise
-        error = f"{type(e).__name__}: {e}"
+    except BaseException as e:  # write what we have (also on Ctrl-C / SIGTERM), then re-raise
+        error = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+        status = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
+        if out_dir is not None:
+            with contextlib.suppress(AttributeError, TypeError):
+                e.partial_results = out_dir
         raise
+    else:
+        status = "ok"
     finally:
-        wall = _time.time() - t0
-        cpu = _time.process_time() - c0
-        sim_time = context.get_time()
-        flags = flags_port.Eval(context)
-        status = status_port.Eval(context)
-        last_action = action_port.Eval(context)
-        summary = {
-            "seed": episode.seed, "instruction": episode.instruction,
-            "target": episode.target_object.name, "start_receptacle": episode.start_receptacle,
-            "goal_receptacle": episode.goal_receptacle,
-            "success_strict": flags.success_strict, "success_lenient": flags.success_lenient,
-            "stages": {"at_object": flags.at_object, "holding": flags.holding, "at_goal": flags.at_goal,
-                       "placed": flags.placed},
-            "dead_loop": flags.dead_loop, "dead_loop_reason": flags.dead_loop_reason,
-            # Decisions whose outcome is in the history (a reply made in the very tick the
-            # episode ended is not counted; `decisions` counts every reply).
-            "steps": status.seq, "decisions": last_action.seq, "done_reason": flags.done_reason or ("error" if error else "time limit"),
+        if build_time == 0.0:
+            build_time = _time.time() - t_build
+        wall = _time.time() - t0 if t0 is not None else 0.0
+        cpu = _time.process_time() - c0 if c0 is not None else 0.0
+        sim_time = context.get_time() if context is not None else 0.0
+        summary = {"seed": episode.seed, "instruction": episode.instruction,
+                   "target": episode.target_object.name, "start_receptacle": episode.start_receptacle,
+                   "goal_receptacle": episode.goal_receptacle, "status": status}
+        evaluated = None
+        if ports is not None:
+            try:
+                evaluated = tuple(port.Eval(context) for port in ports)
+            except Exception as e:  # noqa: BLE001 - still write the summary
+                error = error or f"{type(e).__name__}: {e}"
+        if evaluated is not None:
+            flags, ep_status, last_action = evaluated
+            summary.update({
+                "success_strict": flags.success_strict, "success_lenient": flags.success_lenient,
+                "stages": {"at_object": flags.at_object, "holding": flags.holding, "at_goal": flags.at_goal,
+                           "placed": flags.placed},
+                "dead_loop": flags.dead_loop, "dead_loop_reason": flags.dead_loop_reason,
+                # Decisions whose outcome is in the history (a reply made in the very tick the
+                # episode ended is not counted; `decisions` counts every reply).
+                "steps": ep_status.seq, "decisions": last_action.seq,
+                "done_reason": flags.done_reason or ({"ok": "time limit", "interrupted": "interrupted"}.get(status, "error")),
+                "object_final": [round(v, 4) for _, v in flags.extra],
+                "history": list(ep_status.history),
+            })
+        else:  # ended during the build (nothing was simulated) or the ports could not be read
+            summary.update({
+                "success_strict": False, "success_lenient": False,
+                "stages": {"at_object": False, "holding": False, "at_goal": False, "placed": False},
+                "dead_loop": False, "dead_loop_reason": "", "steps": 0, "decisions": 0,
+                "done_reason": "interrupted" if status == "interrupted" else "error",
+                "object_final": [], "history": [],
+            })
+        summary.update({
+            "stage": stage,
             "sim_time": round(sim_time, 3), "wall_time": round(wall, 3), "build_time": round(build_time, 3),
             "real_time_factor": round(sim_time / wall, 3) if wall > 0 else None,
             # CPU time of this process during the simulation (all threads): the machine-load
             # independent speed; real_time_factor_cpu = sim_time / cpu_time.
             "cpu_time": round(cpu, 3),
             "real_time_factor_cpu": round(sim_time / cpu, 3) if cpu > 0 else None,
-            "object_final": [round(v, 4) for _, v in flags.extra],
-            "history": list(status.history), "error": error,
-        }
+            "error": error,
+        })
         if out_dir is not None:
-            (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+            write_json(out_dir / "summary.json", summary, indent=1)
             if visualizer is not None:
-                visualizer.StopRecording()
-                visualizer.PublishRecording()
-                (out_dir / "recording.html").write_text(meshcat.StaticHtml())
+                try:
+                    visualizer.StopRecording()
+                    visualizer.PublishRecording()
+                    (out_dir / "recording.html").write_text(meshcat.StaticHtml())
+                except Exception as e:  # noqa: BLE001 - the summary is written; report and go on
+                    import logging
+
+                    logging.getLogger(__name__).warning("could not write recording.html: %s", e)
         if log is not None:
             log(summary)
     return summary

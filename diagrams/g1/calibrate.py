@@ -9,15 +9,15 @@ still succeeds), then by the smallest median mean |z error|.
 from __future__ import annotations
 
 import itertools
-import json
 import logging
 import statistics
 from dataclasses import replace
 from pathlib import Path
 
 from common.envelope import D_MAX, K_MAX
-from diagrams.g1.run import run_instance
+from common.jsonio import write_json
 from diagrams.g1.pipeline import ParameterSource
+from diagrams.g1.run import run_instance
 from scenarios.g1.outcomes import active_arms
 from scenarios.g1.schema import load_scenario, sample_instance, with_overrides
 
@@ -37,8 +37,10 @@ def scaled_pins(k_scale: float, d_scale: float, arms: list[str]):
 
 
 def calibrate(name: str, *, k_scales, d_scales, seeds: int, duration: float | None = None,
-              progress=print) -> dict:
-    scenario = load_scenario(name)
+              progress=print, scenario=None) -> dict:
+    """Sweeps K, D scales on scenario `name` (g1/NAME; or `scenario`, already loaded, e.g.
+    from a user's file, with `name` its label in the results)."""
+    scenario = scenario if scenario is not None else load_scenario(name)
     if duration is not None:
         scenario = with_overrides(scenario, duration=duration)
     arms = active_arms(scenario)
@@ -80,4 +82,4 @@ def calibrate(name: str, *, k_scales, d_scales, seeds: int, duration: float | No
 
 def write(result: dict, out: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(out, result)

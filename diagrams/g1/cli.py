@@ -2,15 +2,16 @@
 dispatched to diagrams.fetch_cli when it is present)."""
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
 from PIL import Image
 
 from common.errors import UserError
-from scenarios.catalog import check_known
-from scenarios.g1.schema import load_scenario, sample_instance
+from common.jsonio import write_json
+from common.options import check_duration, check_int, check_seed
+from scenarios.catalog import ScenarioRef, resolve
+from scenarios.g1.schema import load_scenario_file, sample_instance, with_overrides
 
 log = logging.getLogger(__name__)
 
@@ -54,12 +55,11 @@ def parse_pins(gains: list[str] | None, angles: list[str] | None, base):
     return replace(base, left=arms["left"], right=arms["right"], note=note)
 
 
-def run_g1(args) -> int:
-    """`app.py run g1/NAME`: one G1 run (perception -> retrieval -> impedance by default)."""
-    from diagrams.g1.run import run_scenario
-    if args.duration is not None and not args.duration > 0:
-        raise UserError(f"--duration must be > 0, got {args.duration}")
+def run_g1(args, ref: ScenarioRef) -> int:
+    """`app.py run g1/NAME|FILE.yaml`: one G1 run (perception -> retrieval -> impedance by
+    default). `ref` is the resolved scenario (diagrams/cli.py has checked the options)."""
     from diagrams.g1.pipeline import ParameterSource, default_control_parameters
+    from diagrams.g1.run import run_instance
     from models.g1.config import load_station_config
     record = Path(args.record) if args.record else None
     base = default_control_parameters(load_station_config())
@@ -73,7 +73,10 @@ def run_g1(args) -> int:
         pins(base)  # validate before the run
     source = ParameterSource(label=args.label, vlm=None if args.label is not None else (args.vlm or "embedded"),
                              pins=pins, trust_remote_code=args.trust_remote_code)
-    result = run_scenario(args.name, seed=args.seed, duration=args.duration, record_dir=record, source=source)
+    scenario = load_scenario_file(ref.path)
+    if args.duration is not None:
+        scenario = with_overrides(scenario, duration=args.duration)
+    result = run_instance(sample_instance(scenario, args.seed), record_dir=record, source=source, name=ref.name)
     s = result.summary
     rtf = s["real_time_factor"]
     tracking = " ".join(f"{side} mean {v['mean_error'] * 100:.1f} cm / max {v['max_error'] * 100:.1f} cm"
@@ -111,24 +114,25 @@ def ground_truth(instance, station) -> dict:
 
 
 def render_instance(name: str, seed: int | None, out: Path) -> dict:
-    """Renders the head camera for the randomized instance; writes out (PNG) and its
-    ground truth beside it (same name, .json). Returns the ground truth."""
+    """Renders the head camera for the randomized instance of scenario `name` (g1/NAME or a
+    YAML file's path); writes out (PNG) and its ground truth beside it (same name, .json).
+    Returns the ground truth."""
     from diagrams.g1.pipeline import build_g1_pipeline
     from diagrams.g1.run import head_camera_image
-    instance = sample_instance(load_scenario(name), seed)
+    instance = sample_instance(load_scenario_file(resolve(name).path), seed)
     pipeline = build_g1_pipeline(instance)
     context = pipeline.diagram.CreateDefaultContext()  # the plant's defaults: the instance's state
     out.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(head_camera_image(pipeline, context)).save(out)
     truth = {"scenario": name, **ground_truth(instance, pipeline.station)}
-    out.with_suffix(".json").write_text(json.dumps(truth, indent=2) + "\n")
+    write_json(out.with_suffix(".json"), truth)
     return truth
 
 
 def cmd_render(args) -> int:
-    check_known(args.name)
-    if not args.name.startswith("g1/"):
-        raise UserError(f"render: only g1/... scenarios render a head-camera task image, got {args.name}")
+    if resolve(args.name).robot != "g1":
+        raise UserError(f"render: only G1 scenarios render a head-camera task image, got {args.name}")
+    check_seed(args.seed)
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise UserError(f"--out must name a .png file, got {out}")
@@ -142,21 +146,21 @@ def _floats(text: str, flag: str) -> list[float]:
         values = [float(x) for x in text.split(",")]
     except ValueError:
         raise UserError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
-    if not values or any(not v > 0 for v in values):
-        raise UserError(f"{flag}: scales must be positive, got {text!r}")
+    if not values or any(not (0 < v <= 100) for v in values):  # (also refuses nan and inf)
+        raise UserError(f"{flag}: scales must be in (0, 100], got {text!r}")
     return values
 
 
 def cmd_calibrate(args) -> int:
-    check_known(args.name)
-    if not args.name.startswith("g1/"):
-        raise UserError("calibrate: only g1/... scenarios have impedance gains")
-    if args.seeds < 1:
-        raise UserError(f"--seeds must be >= 1, got {args.seeds}")
+    ref = resolve(args.name)
+    if ref.robot != "g1":
+        raise UserError("calibrate: only G1 scenarios have impedance gains")
+    check_int(args.seeds, "--seeds", lo=1, hi=100)
+    check_duration(args.duration)
     from diagrams.g1.calibrate import calibrate, write
-    result = calibrate(args.name, k_scales=_floats(args.k_scales, "--k-scales"),
+    result = calibrate(ref.name, scenario=load_scenario_file(ref.path), k_scales=_floats(args.k_scales, "--k-scales"),
                        d_scales=_floats(args.d_scales, "--d-scales"), seeds=args.seeds, duration=args.duration)
-    out = Path(args.out or f"out/calibration/{args.name.split('/')[1]}.json")
+    out = Path(args.out or f"out/calibration/{ref.path.stem}.json")
     write(result, out)
     print(f"winner {result['winner']} ({result['provenance']['winner_scores']}); wrote {out}")
     return 0

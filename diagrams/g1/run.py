@@ -2,15 +2,16 @@
 
 With a record directory: `recording.html` (Meshcat StaticHtml, offline), `head_camera.png`
 (the egocentric view at t = 0), `timeseries.csv` (Telemetry columns), `summary.json`.
-Everything recorded so far is written even when the simulation fails part-way; the
-summary then says `"status": "failed"` and the error.
+Everything recorded so far is written even when the simulation fails part-way (the
+summary then says `"status": "failed"` and the error) or is interrupted (Ctrl-C or SIGTERM,
+also during the build: `"status": "interrupted"`, the real sim and wall times). JSON goes
+through common/jsonio.py (non-finite numbers become null, listed under `non_finite`).
 """
 from __future__ import annotations
 
 import contextlib
 import ctypes
 import dataclasses
-import json
 import logging
 import os
 import time
@@ -23,8 +24,14 @@ from PIL import Image
 from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 
+from common.jsonio import write_json
 from common.types import ARMS
-from diagrams.g1.pipeline import G1Pipeline, ParameterSource, build_g1_pipeline, initialize_context
+from diagrams.g1.pipeline import (
+    G1Pipeline,
+    ParameterSource,
+    build_g1_pipeline,
+    initialize_context,
+)
 from diagrams.g1.station import MESHCAT_PUBLISH_PERIOD
 from models.g1.config import G1StationConfig
 from scenarios.g1.outcomes import active_arms, all_arm_metrics, evaluate_outcomes
@@ -163,60 +170,115 @@ def selection_summary(pipeline: G1Pipeline, context) -> dict:
     return out
 
 
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+def _attempt(what: str, fn, *args) -> None:
+    """Runs one writer of the record directory; a failure is logged, not raised, so the
+    writers after it (summary.json last) still run."""
+    try:
+        fn(*args)
+    except Exception as e:  # noqa: BLE001 - write whatever can be written
+        log.warning("could not write %s: %s", what, _first_line(e))
+
+
 def run_instance(instance: Instance, *, record_dir: Path | None = None, duration: float | None = None,
                  control_parameters=None, source=None, name: str = "",
                  cfg: G1StationConfig | None = None) -> RunResult:
     """Simulates `instance`; the summary is also written to record_dir. `cfg` replaces the
-    station configuration (models/g1/g1_station.yaml), e.g. for benchmark variants."""
+    station configuration (models/g1/g1_station.yaml), e.g. for benchmark variants.
+
+    A failure during the simulation ends the run with `"status": "failed"` (returned). An
+    interrupt (KeyboardInterrupt: Ctrl-C, or SIGTERM through app.py) during the build or the
+    simulation, or a failure during the build, first writes everything recorded so far
+    (summary `"status": "interrupted"` or `"failed"`) and is then re-raised, with the
+    exception's `partial_results` attribute naming record_dir."""
     duration = float(duration if duration is not None else instance.scenario.duration)
-    meshcat = Meshcat() if record_dir is not None else None
-    pipeline = build_g1_pipeline(instance, meshcat=meshcat, control_parameters=control_parameters,
-                                 source=source, cfg=cfg)
-    simulator = Simulator(pipeline.diagram)
-    context = simulator.get_mutable_context()
-    initialize_context(pipeline, context)
-    summary = {"scenario": name, "seed": instance.seed, "duration": duration, "status": "running"}
+    summary = {"scenario": name, "seed": instance.seed, "duration": duration, "status": "building"}
     if record_dir is not None:
         record_dir.mkdir(parents=True, exist_ok=True)
-        Image.fromarray(head_camera_image(pipeline, context)).save(record_dir / "head_camera.png")
-        meshcat.StartRecording(frames_per_second=1.0 / MESHCAT_PUBLISH_PERIOD,
-                               set_visualizations_while_recording=False)
-    wall = 0.0
-    t0 = time.perf_counter()
+    meshcat = pipeline = context = None
+    recording = False
+    stage = "build"
+    pending: BaseException | None = None  # re-raised after writing
+    t_build = time.perf_counter()
+    t0 = None
     try:
+        meshcat = Meshcat() if record_dir is not None else None
+        pipeline = build_g1_pipeline(instance, meshcat=meshcat, control_parameters=control_parameters,
+                                     source=source, cfg=cfg)
+        simulator = Simulator(pipeline.diagram)
+        context = simulator.get_mutable_context()
+        initialize_context(pipeline, context)
+        if record_dir is not None:
+            Image.fromarray(head_camera_image(pipeline, context)).save(record_dir / "head_camera.png")
+            meshcat.StartRecording(frames_per_second=1.0 / MESHCAT_PUBLISH_PERIOD,
+                                   set_visualizations_while_recording=False)
+            recording = True
+        summary["build_time"] = time.perf_counter() - t_build
+        stage = "simulation"
+        summary["status"] = "running"
+        t0 = time.perf_counter()
         with quiet_native_stdout():
             simulator.Initialize()
             t0 = time.perf_counter()
             simulator.AdvanceTo(duration)
-        wall = time.perf_counter() - t0
         summary["status"] = "ok"
-    except Exception as e:  # keep what was recorded, report the failure
-        wall = time.perf_counter() - t0
+    except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM (app.py raises a subclass)
+        summary["status"] = "interrupted"
+        at = f" at t={context.get_time():.3f} s" if context is not None and stage == "simulation" else ""
+        summary["error"] = f"{type(e).__name__} during the {stage}{at}"
+        pending = e
+    except Exception as e:  # noqa: BLE001 - keep what was recorded, report the failure
         summary["status"] = "failed"
-        summary["error"] = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        log.error("simulation failed at t=%.3f s: %s", context.get_time(), summary["error"])
-        log.debug("%s", traceback.format_exc())
-    finally:
-        sim_time = context.get_time()
-        summary.update({
-            "sim_time": sim_time, "wall_time": wall,
-            "real_time_factor": sim_time / wall if wall > 0 else None,
-        })
+        summary["error"] = _first_line(e)
+        if stage == "build":
+            pending = e
+        else:
+            log.error("simulation failed at t=%.3f s: %s", context.get_time(), summary["error"])
+            log.debug("%s", traceback.format_exc())
+    except BaseException as e:  # noqa: BLE001 - SystemExit and the like: write, then re-raise
+        summary["status"] = "failed"
+        summary["error"] = f"{type(e).__name__} during the {stage}"
+        pending = e
+    wall = time.perf_counter() - t0 if t0 is not None else 0.0
+    summary.setdefault("build_time", time.perf_counter() - t_build)
+    sim_time = context.get_time() if context is not None else 0.0
+    summary.update({
+        "sim_time": sim_time, "wall_time": wall,
+        "real_time_factor": sim_time / wall if wall > 0 else None,
+    })
+    if pipeline is not None and context is not None:
         cols, rows = timeseries(pipeline, context)
-        summary["tracking"] = tracking_summary(cols, rows)
-        summary.update(outcome_summary(instance.scenario, cols, rows, ok=summary["status"] == "ok"))
+    else:
+        cols, rows = ["time"], np.zeros((0, 1))
+    summary["tracking"] = tracking_summary(cols, rows)
+    summary.update(outcome_summary(instance.scenario, cols, rows, ok=summary["status"] == "ok"))
+    if pipeline is not None and context is not None:
         try:
             summary.update(selection_summary(pipeline, context))
         except Exception as e:  # noqa: BLE001 - a failed run may not get this far
             log.debug("no selection summary: %s", e)
+    if record_dir is not None:
+        if pipeline is not None:
+            _attempt("timeseries.csv", write_csv, record_dir / "timeseries.csv", cols, rows)
+            _attempt("plots", write_plots, record_dir, instance.scenario, cols, rows)
+        if meshcat is not None and pipeline is not None:
+            def write_recording():
+                if recording:
+                    meshcat.StopRecording()
+                    meshcat.PublishRecording()
+                (record_dir / "recording.html").write_text(meshcat.StaticHtml())
+            _attempt("recording.html", write_recording)
+        summary["files"] = sorted({p.name for p in record_dir.iterdir()} | {"summary.json"})
+        write_json(record_dir / "summary.json", summary, default=str)
+    if pending is not None:
         if record_dir is not None:
-            write_csv(record_dir / "timeseries.csv", cols, rows)
-            write_plots(record_dir, instance.scenario, cols, rows)
-            meshcat.StopRecording()
-            meshcat.PublishRecording()
-            (record_dir / "recording.html").write_text(meshcat.StaticHtml())
-            summary["files"] = sorted(p.name for p in record_dir.iterdir()) + ["summary.json"]
-            (record_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+            with contextlib.suppress(AttributeError, TypeError):
+                pending.partial_results = record_dir
+        raise pending
     return RunResult(summary=summary, pipeline=pipeline, context=context, columns=cols, rows=rows)
 
 

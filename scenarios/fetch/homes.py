@@ -315,8 +315,8 @@ def split_seeds(split: str, n: int, *, offset: int = 0) -> list[int]:
     """The first n episode seeds of a split ("train", "val", "test"); disjoint ranges."""
     if split not in SPLIT_BASE:
         raise ValueError(f"unknown split {split!r}; expected one of {sorted(SPLIT_BASE)}")
-    if offset + n > SPLIT_SIZE:
-        raise ValueError(f"split {split!r} holds {SPLIT_SIZE} seeds")
+    if offset < 0 or n < 0 or offset + n > SPLIT_SIZE:
+        raise ValueError(f"split {split!r} holds seeds 0..{SPLIT_SIZE - 1} past its base; got offset {offset}, n {n}")
     return [SPLIT_BASE[split] + offset + i for i in range(n)]
 
 

@@ -22,7 +22,6 @@ visible fraction, answers by tree node) and DIR/manifest.json.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import time
 from pathlib import Path
@@ -31,6 +30,7 @@ import numpy as np
 from PIL import Image
 from pydrake.math import RigidTransform, RollPitchYaw
 
+from common.jsonio import dumps, write_json
 from scenarios.g1.schema import Randomization, Scenario, sample_instance
 from vlm.g1.render import (
     DISTRACTORS,
@@ -210,11 +210,11 @@ def generate(*, n: int, seed: int, out: Path, spread: float = 1.5, occlusion: fl
             Image.fromarray(to_model_input(rgb)).save(out / "images" / name)
             if full:
                 Image.fromarray(rgb).save(out / "full" / name)
-            f.write(json.dumps({"file": f"images/{name}", **record_of(sample, tree)}) + "\n")
+            f.write(dumps({"file": f"images/{name}", **record_of(sample, tree)}) + "\n")
     t_render = time.perf_counter() - t1
     manifest = {"n": n, "first_seed": seed, "last_seed": seed + n - 1, "split": split_of(seed),
                 "spread": spread, "occlusion": occlusion, "scenes": SCENES, "questions": tree.questions,
                 "nodes": list(tree.nodes), "renderer_build_s": round(t_build, 2),
                 "render_s_per_image": round(t_render / max(n, 1), 4)}
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    write_json(out / "manifest.json", manifest)
     return manifest
