@@ -68,6 +68,15 @@ class FetchPipeline:
     visualizer: object = None
 
 
+def overview_camera(bounds) -> tuple[np.ndarray, np.ndarray]:
+    """(camera, target) in world [m] for a recording that opens on the whole home: above its
+    centre, tilted a little (from -y) so walls read as walls, high enough that the home's
+    larger side fills the view (Meshcat's default camera stands in one corner, facing a wall)."""
+    x0, y0, x1, y1 = bounds
+    cx, cy, span = 0.5 * (x0 + x1), 0.5 * (y0 + y1), max(x1 - x0, y1 - y0)
+    return np.array([cx, cy - 0.35 * span, 0.75 * span]), np.array([cx, cy, 0.0])
+
+
 def make_diff_ik(control_plant, kinematics: FetchKinematics, period: float):
     """Drake's single-frame DifferentialInverseKinematicsIntegrator for the tool frame; only
     the arm joints may move (torso, base, head and fingers have zero velocity limits)."""
@@ -155,6 +164,7 @@ def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=No
     if meshcat is not None:
         from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 
+        meshcat.SetCameraPose(*overview_camera(episode.home.bounds))
         params = MeshcatVisualizerParams(publish_period=scenario.publish_period, role=Role.kIllustration)
         visualizer = MeshcatVisualizer.AddToBuilder(builder, station.GetOutputPort("query_object"), meshcat, params)
     diagram = builder.Build()

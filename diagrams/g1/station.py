@@ -43,6 +43,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 from pydrake.geometry import (
     CollisionFilterDeclaration,
     MakeRenderEngineVtk,
@@ -74,6 +75,10 @@ from models.g1.scene import add_scene, camera_pose_in_body, clear_color, make_li
 from scenarios.g1.schema import Instance
 from systems.g1.gravity_compensation import GravityCompensation
 
+# Where a recording opens [m, world frame]: in front of the robot and to its right, above the
+# table, looking at the hands' workspace, so the robot, the table and the objects fill the view.
+MESHCAT_CAMERA = (1.3, -0.95, 1.4)
+MESHCAT_TARGET = (0.35, 0.0, 0.85)
 # Meshcat drawing rate [s]; the runner records at the same rate.
 MESHCAT_PUBLISH_PERIOD = 1 / 30
 
@@ -140,6 +145,7 @@ def build_g1_station(instance: Instance, *, cfg: G1StationConfig, meshcat=None,
         add_head_cameras(builder, world, cfg, instance)
 
     if meshcat is not None:
+        meshcat.SetCameraPose(np.array(MESHCAT_CAMERA), np.array(MESHCAT_TARGET))
         MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams(
             publish_period=MESHCAT_PUBLISH_PERIOD, role=Role.kIllustration))
         ContactVisualizer.AddToBuilder(builder, plant, meshcat, ContactVisualizerParams(
