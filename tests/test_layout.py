@@ -5,7 +5,7 @@
   (imports inside functions count too).
 - No import cycles between the project's modules.
 - Every module under systems/ defines a System (a LeafSystem or a Diagram subclass).
-- No module is longer than 700 lines; nothing edits sys.path.
+- No module (tests included) is longer than 700 lines; nothing edits sys.path.
 """
 from __future__ import annotations
 
@@ -83,7 +83,8 @@ def test_every_module_under_systems_defines_a_system(module):
 
 
 def test_no_module_is_longer_than_700_lines():
-    long = {m: n for m, p in MODULES.items() if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
+    files = [*MODULES.values(), *sorted((REPO / "tests").glob("*.py"))]
+    long = {str(p.relative_to(REPO)): n for p in files if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
     assert not long, long
 
 
