@@ -270,7 +270,7 @@ def _wait_for(path, proc, timeout: float) -> None:
 @pytest.mark.slow
 def test_sigterm_during_a_g1_run_exits_130_with_a_valid_interrupted_summary(tmp_path):
     record = tmp_path / "rec"
-    proc = subprocess.Popen([sys.executable, str(REPO / "app.py"), "run", "g1/grasp_lift", "--duration", "3",
+    proc = subprocess.Popen([sys.executable, str(REPO / "app.py"), "run", "g1/grasp_lift", "--duration", "60",
                              "--record", str(record)], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     try:
@@ -285,7 +285,7 @@ def test_sigterm_during_a_g1_run_exits_130_with_a_valid_interrupted_summary(tmp_
     assert err.strip().splitlines()[-1] == f"error: interrupted by SIGTERM; partial results in {record}"
     summary = strict_loads((record / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["error"].startswith("Terminated during the simulation")
-    assert summary["wall_time"] > 0 and 0 < summary["sim_time"] < 3
+    assert summary["wall_time"] > 0 and 0 < summary["sim_time"] < 60  # (60 s: still running when the signal comes)
     assert (record / "recording.html").stat().st_size > 0 and (record / "timeseries.csv").exists()
 
 
