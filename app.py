@@ -30,6 +30,7 @@ from pathlib import Path
 
 from common.errors import UserError
 from common.paths import REPO
+from common.validation import one_line
 
 # Modules contributing sub-commands, in the order they appear in --help.
 COMMAND_MODULES = [
@@ -75,10 +76,6 @@ def check_record_dir(args) -> None:
                 what = "is a file, not a directory" if p == path else f"is inside {p}, which is a file"
                 raise UserError(f"--record {record}: {what}")
             return
-
-
-def one_line(text: str) -> str:
-    return " ".join(line.strip() for line in str(text).splitlines() if line.strip())
 
 
 def write_traceback(exc: BaseException, args, argv) -> Path | None:

@@ -1,10 +1,9 @@
 """Limits on the command line's numeric options: one check per kind of value, each a
-one-line UserError naming the flag, the value and the allowed range."""
+one-line UserError naming the flag, the value and the allowed range (common/validation.py's
+integer / number checks, with the flag in place of the file)."""
 from __future__ import annotations
 
-import math
-
-from common.errors import UserError
+from common.validation import integer, number
 
 SEED_MAX = 2**32 - 1          # numpy's and Drake's generators take any uint32
 DURATION_MAX_S = 3600.0       # one simulated hour
@@ -13,28 +12,13 @@ COUNT_MAX = 1_000_000         # images, episodes, seeds per run
 
 
 def check_int(value, flag: str, *, lo: int, hi: int) -> int | None:
-    """`value` (None passes) must be an int in [lo, hi]."""
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise UserError(f"{flag}: expected an integer, got {value!r}")
-    if not lo <= value <= hi:
-        raise UserError(f"{flag} {value}: must be in [{lo}, {hi}]")
-    return value
+    """`value` (None passes) must be an int (not a bool) in [lo, hi]."""
+    return None if value is None else integer(value, file=flag, field="", lo=lo, hi=hi)
 
 
 def check_float(value, flag: str, *, lo: float, hi: float, lo_open: bool = False) -> float | None:
     """`value` (None passes) must be a finite number in [lo, hi] ((lo, hi] with lo_open)."""
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise UserError(f"{flag}: expected a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise UserError(f"{flag} {value}: must be a finite number")
-    if value > hi or value < lo or (lo_open and value == lo):
-        raise UserError(f"{flag} {value:g}: must be in {'(' if lo_open else '['}{lo:g}, {hi:g}]")
-    return value
+    return None if value is None else number(value, file=flag, field="", lo=lo, hi=hi, lo_open=lo_open)
 
 
 def check_seed(value, flag: str = "--seed") -> int | None:

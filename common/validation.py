@@ -138,7 +138,7 @@ def _type_name(kind) -> str:
         kind, getattr(kind, "__name__", str(kind)))
 
 
-def _fields(schema) -> dict | None:
+def schema_fields(schema) -> dict | None:
     """name -> type of a dataclass or a pydrake config struct (its __fields__)."""
     if dataclasses.is_dataclass(schema) and isinstance(schema, type):
         return typing.get_type_hints(schema)
@@ -196,7 +196,7 @@ def check_types(schema, raw: Any, *, file: str, field: str = "", unknown: bool =
         if len(simple) == 1:
             check_types(simple[0], raw, file=file, field=field, unknown=unknown)
         return  # a real variant: the typed loader checks it
-    fields = _fields(schema)
+    fields = schema_fields(schema)
     if fields is None:
         return
     if not isinstance(raw, dict):

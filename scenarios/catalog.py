@@ -7,9 +7,8 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from common.errors import UserError
+from common.validation import read_yaml
 from scenarios.fetch.schema import FetchScenario
 from scenarios.fetch.schema import list_scenarios as list_fetch
 from scenarios.g1.schema import SCENARIO_DIR, Scenario
@@ -41,30 +40,9 @@ def _looks_like_path(text: str) -> bool:
     return text.endswith((".yaml", ".yml")) or "/" in text.strip("/") and not text.startswith(ROBOTS)
 
 
-class _TagTolerantLoader(yaml.SafeLoader):
-    """Reads Drake's tagged values (e.g. `focal: !FovDegrees {y: 50}`) as plain values: only
-    the top-level keys matter here."""
-
-
-def _untagged(loader, suffix, node):
-    if isinstance(node, yaml.MappingNode):
-        return loader.construct_mapping(node)
-    if isinstance(node, yaml.SequenceNode):
-        return loader.construct_sequence(node)
-    return loader.construct_scalar(node)
-
-
-_TagTolerantLoader.add_multi_constructor("!", _untagged)
-
-
 def robot_of_file(path: Path) -> str:
     """"g1" or "fetch" from the file's top-level keys (each robot's scenario fields)."""
-    try:
-        raw = yaml.load(path.read_bytes().decode("utf-8"), Loader=_TagTolerantLoader)  # noqa: S506
-    except UnicodeDecodeError as e:
-        raise UserError(f"{path}: not UTF-8 text (byte {e.start})") from None
-    except (OSError, yaml.YAMLError) as e:
-        raise UserError(f"{path}: {' '.join(str(e).split())}") from None
+    raw = read_yaml(path, file=str(path))  # UTF-8, Drake's tags; one-line errors
     if not isinstance(raw, dict) or not raw:
         raise UserError(f"{path}: expected a mapping of scenario fields at the top level")
     keys = set(map(str, raw))

@@ -24,7 +24,17 @@ from pydrake.systems.sensors import CameraConfig
 
 from common.errors import UserError
 from common.paths import REPO
-from common.validation import check_types, integer, number, read_yaml, string, vector
+from common.validation import (
+    check_types,
+    integer,
+    number,
+    one_line,
+    read_yaml,
+    schema_fields,
+    shown,
+    string,
+    vector,
+)
 
 STATION_CONFIG = REPO / "models" / "g1" / "g1_station.yaml"
 
@@ -155,33 +165,12 @@ class G1StationConfig:
     default_posture: dict[str, float] = field(default_factory=dict)
 
 
-def _shown(path: Path) -> str:
-    path = Path(path)
-    try:
-        return str(path.resolve().relative_to(REPO))
-    except ValueError:
-        return str(path)
-
-
-def _one_line(e: Exception) -> str:
-    return " ".join(str(e).split())
-
-
-def _fields(schema) -> dict | None:
-    """name -> type of a dataclass or of a pydrake config struct (its __fields__)."""
-    if dataclasses.is_dataclass(schema):
-        return typing.get_type_hints(schema)
-    if isinstance(schema, type) and hasattr(schema, "__fields__"):
-        return {f.name: f.type for f in schema.__fields__}
-    return None
-
-
 def _first_bad_field(schema, raw, where: str, path: Path) -> str | None:
     """The first field of `raw` that `schema` rejects, as "field.path: reason" (Drake's
     conversion errors name only the leaf). Fields of this module's dataclasses must all
     be present; Drake's own structs (top-level fields) are checked whole by Drake's loader
     and keep Drake's defaults for what is not given."""
-    fields = _fields(schema)
+    fields = schema_fields(schema)
     if not isinstance(raw, dict):
         return f"{where or 'top level'}: expected a mapping, got {raw!r}"
     for key, value in raw.items():
@@ -194,7 +183,7 @@ def _first_bad_field(schema, raw, where: str, path: Path) -> str | None:
                 inner = _first_bad_field(kind, value, name, path)
                 if inner:
                     return inner
-            elif _fields(kind) is not None and not where:  # a Drake config struct
+            elif schema_fields(kind) is not None and not where:  # a Drake config struct
                 inner = _first_bad_drake_field(kind, value, name, path, key)
                 if inner:
                     return inner
@@ -208,7 +197,7 @@ def _first_bad_field(schema, raw, where: str, path: Path) -> str | None:
                             return inner
             yaml_load_typed(schema=schema, data=yaml.safe_dump({key: value}))
         except Exception as e:  # noqa: BLE001 - any conversion error is the file's
-            return f"{name}: {_one_line(e)}"
+            return f"{name}: {one_line(e)}"
     missing = [f.name for f in dataclasses.fields(schema) if f.name not in raw]
     if missing:
         return f"{where + '.' if where else ''}{missing[0]}: missing"
@@ -222,7 +211,7 @@ def _first_bad_drake_field(schema, raw, name: str, path: Path, key: str) -> str 
         yaml_load_typed(schema=schema, filename=str(path), child_name=key)
         return None
     except Exception as e:  # noqa: BLE001 - any conversion error is the file's
-        whole = _one_line(e)
+        whole = one_line(e)
     if isinstance(raw, dict):
         for sub, value in raw.items():
             if isinstance(value, dict) and "_tag" in value:
@@ -230,7 +219,7 @@ def _first_bad_drake_field(schema, raw, name: str, path: Path, key: str) -> str 
             try:
                 yaml_load_typed(schema=schema, data=yaml.safe_dump({sub: value}))
             except Exception as e:  # noqa: BLE001
-                return f"{name}.{sub}: {_one_line(e)}"
+                return f"{name}.{sub}: {one_line(e)}"
     return f"{name}: {whole}"
 
 
@@ -241,7 +230,7 @@ def load_station_config(path: Path = STATION_CONFIG) -> G1StationConfig:
     (`check_values`). Loaded once per file version (path, size, mtime); each call returns
     its own copy."""
     path = Path(path)
-    shown = _shown(path)
+    where = shown(path)
     try:
         stat = path.stat()
         key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
@@ -249,20 +238,20 @@ def load_station_config(path: Path = STATION_CONFIG) -> G1StationConfig:
         key = None
     if key is not None and key in _CACHE:
         return copy.deepcopy(_CACHE[key])
-    raw = read_yaml(path, file=shown)
+    raw = read_yaml(path, file=where)
     if isinstance(raw, dict):  # as pydrake's yaml_load: root keys starting with "_" are templates
         raw = {k: v for k, v in raw.items() if not (isinstance(k, str) and k.startswith("_"))}
     if not isinstance(raw, dict):
-        raise UserError(f"{shown}: top level: expected a mapping, got {raw!r}")
-    check_types(G1StationConfig, raw, file=shown)
+        raise UserError(f"{where}: top level: expected a mapping, got {raw!r}")
+    check_types(G1StationConfig, raw, file=where)
     bad = _first_bad_field(G1StationConfig, raw, "", path)
     if bad is not None:
-        raise UserError(f"{shown}: {bad}")
+        raise UserError(f"{where}: {bad}")
     try:
         cfg = yaml_load_typed(schema=G1StationConfig, filename=str(path))
     except Exception as e:  # noqa: BLE001 - what the field check above did not catch
-        raise UserError(f"{shown}: {_one_line(e)}") from None
-    check_values(cfg, file=shown)
+        raise UserError(f"{where}: {one_line(e)}") from None
+    check_values(cfg, file=where)
     if key is not None:
         _CACHE.clear()
         _CACHE[key] = cfg

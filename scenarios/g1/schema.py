@@ -32,6 +32,7 @@ from common.validation import (
     number,
     optional_number,
     read_yaml,
+    shown,
     vector,
 )
 from models.g1.config import G1StationConfig, default_posture, load_station_config
@@ -209,21 +210,13 @@ def load_scenario(name: str) -> Scenario:
 
 
 
-def _shown(path: Path) -> Path:
-    try:
-        return path.resolve().relative_to(REPO)
-    except ValueError:
-        return path
-
-
-
 def load_scenario_file(path: Path) -> Scenario:
     """Loads a scenario YAML file; errors name the file and the field. The file must be
     UTF-8; every field has its type (no coercion: `seed: "3"`, `xyz: "123"` are errors);
     numbers are finite and in range (`validate`); every waypoint of the nominal instance is
     within its arm's reach (`check_reach`)."""
     path = Path(path)
-    where = _shown(path)
+    where = shown(path)
     raw = read_yaml(path, file=str(where))
     if raw is not None:
         check_types(Scenario, raw, file=str(where))
@@ -460,7 +453,7 @@ def check_reach(scenario: Scenario, *, file: str, object_offsets: dict | None = 
 
 
 def validate(s: Scenario, path: Path) -> None:
-    where = _shown(path)
+    where = shown(path)
     check_values(s, file=str(where))
     names = [o.name for o in s.objects]
     if len(set(names)) != len(names):
