@@ -17,6 +17,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.systems.sensors import CameraConfig, CameraInfo
 
 from common.paths import REPO
+from models.assets import add_asset_packages
 from models.g1.config import G1StationConfig
 
 OBJECTS = REPO / "models" / "objects"
@@ -43,6 +44,7 @@ def add_scene(plant, instance, cfg: G1StationConfig, hands0: dict):
     """Adds the table, the floor and the instance's objects (welded fixtures, free bodies at
     their sampled poses as default poses). Returns (X_WT, object name -> body, name -> X_WO)."""
     parser = Parser(plant)
+    add_asset_packages(parser)  # package://pybullet_data/... textures (models/assets.py)
     parser.SetAutoRenaming(True)
     X_WT = RigidTransform(cfg.table_xyz)
     table = parser.AddModels(str(OBJECTS / "table.sdf"))[0]
