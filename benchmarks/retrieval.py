@@ -1,15 +1,26 @@
 #!/usr/bin/env python3
-"""Retrieval benchmark (issue 4 §6): accuracy, calibrated abstention, latency, scale.
+"""Retrieval benchmark (issue 4 §6, issue 11 §5): accuracy on held-out phrasing styles,
+calibrated abstention, latency, scale.
 
     python benchmarks/retrieval.py [--out FILE.json] [--scale-n 100000] [--skip-scale]
 
-1. Accuracy on the test split of paraphrases (tests/data/retrieval_paraphrases_test.jsonl;
-   the thresholds were calibrated on the separate calibration split), two-stage vs
-   one-stage side by side: raw top-1 accuracy, then with the calibrated abstention the
-   share of in-scope queries answered correctly, the abstention rate and the rate of
-   accepted-but-wrong answers (out-of-scope queries count as wrong when accepted).
+Protocol (tests/data/README.md): whole phrasing styles are held out. The databases' aliases
+are written in rag.schema.ALIAS_STYLES; the abstention thresholds are fitted on
+rag.abstention.CALIBRATION_STYLES only (tests/data/retrieval_phrasings_calib.jsonl); the
+test styles rag.abstention.TEST_STYLES (tests/data/retrieval_phrasings_test.jsonl) were
+seen by neither.
+
+1. Per held-out style, two-stage and one-stage (ablation): top-1 accuracy (both ids, no
+   abstention), then with the calibrated abstention the share of in-scope queries answered
+   correctly, abstained in-scope, accepted but wrong (in-scope answers with a wrong id, of
+   the accepted in-scope answers; and, as the calibration counts it, wrong in-scope plus
+   accepted out-of-scope, of all accepted) and out-of-scope rejected (by kind: other
+   robot tasks, near misses, nonsense). The calibration styles and issue 4's generator
+   paraphrases (tests/data/retrieval_paraphrases_test.jsonl, styles not held out) follow
+   for reference.
 2. Latency on this CPU, one query at a time: FAISS search after embedding (both stages),
    embedding of a label and of a stage-2 query, and the whole two-stage retrieval.
+   Image -> K, D, angle with the perception model: benchmarks/latency.py.
 3. Scale: SCALE_N synthetic unit vectors (384-d, clustered: entries drawn around random
    centres, queries are noisy copies of random entries, like paraphrases of a stored
    label), approximate indexes (HNSW, IVF) against exact search: build time, memory
@@ -23,16 +34,20 @@ import logging
 import os
 import sys
 import time
-from collections import defaultdict
 
 import numpy as np
 
 from common.jsonio import write_json
-from rag.abstention import MODES
-from rag.calibration import CALIBRATION_SPLIT, TEST_SPLIT, load_paraphrases
+from rag.abstention import CALIBRATION_STYLES, MODES, TEST_STYLES
+from rag.calibration import (
+    CALIBRATION_SPLIT,
+    LEGACY_SPLIT,
+    TEST_SPLIT,
+    load_paraphrases,
+)
 from rag.index import IndexConfig, VectorIndex
 from rag.retrieval import Retriever
-from rag.schema import load_gripper, load_impedance
+from rag.schema import ALIAS_STYLES, load_gripper, load_impedance
 
 SEED = 20260121
 # Scale test: entries, clusters, per-entry spread around its centre, query noise, queries.
@@ -45,10 +60,13 @@ SCALE_QUERY_NOISE = 1.0
 SCALE_QUERIES = 1_000
 # Latency: repetitions for the search-only timing.
 SEARCH_REPEATS = 2_000
+# The issue's goals on held-out styles (issue 11 §5).
+GOALS = {"top1": 0.95, "abstained_in_scope": 0.05, "accepted_wrong": 0.02, "oos_rejected": 0.95}
+OOS_KINDS = ("other_task", "near_miss", "nonsense")
 
 
-def pct(x: float) -> str:
-    return f"{100.0 * x:.1f}%"
+def pct(x: float | None) -> str:
+    return "-" if x is None else f"{100.0 * x:.1f}%"
 
 
 def ms(values) -> tuple[float, float]:
@@ -59,64 +77,84 @@ def ms(values) -> tuple[float, float]:
 # ------------------------------------------------------------------ 1. accuracy
 
 
-def evaluate(retriever: Retriever, rows, mode: str) -> dict:
-    results = [retriever.retrieve(r.text, mode=mode) for r in rows]
-    in_scope = [(r, x) for r, x in zip(rows, results) if r.impedance_id is not None]
-    oos = [(r, x) for r, x in zip(rows, results) if r.impedance_id is None]
-    raw_imp = sum(x.impedance_stage.top.id == r.impedance_id for r, x in in_scope)
-    raw_grip = sum(x.gripper_stage.top.id == r.gripper_id for r, x in in_scope)
-    raw_both = sum(x.impedance_stage.top.id == r.impedance_id and x.gripper_stage.top.id == r.gripper_id
-                   for r, x in in_scope)
-    accepted = [(r, x) for r, x in zip(rows, results) if not x.abstained]
-    wrong = [(r, x) for r, x in accepted
-             if r.impedance_id is None or (x.impedance.id, x.gripper.id) != (r.impedance_id, r.gripper_id)]
-    correct_accepted = len(accepted) - len(wrong)
-    by_style = defaultdict(lambda: [0, 0])
-    for r, x in in_scope:
-        ok = x.impedance_stage.top.id == r.impedance_id and x.gripper_stage.top.id == r.gripper_id
-        by_style[r.style or "-"][0] += ok
-        by_style[r.style or "-"][1] += 1
+def _ratio(a: int, b: int) -> float | None:
+    return a / b if b else None
+
+
+def score(pairs) -> dict:
+    """The figures of one group of (row, result) pairs."""
+    ins = [(r, x) for r, x in pairs if r.impedance_id is not None]
+    oos = [(r, x) for r, x in pairs if r.impedance_id is None]
+
+    def right(r, x, stage_ids):
+        return stage_ids(x) == (r.impedance_id, r.gripper_id)
+
+    raw = sum(right(r, x, lambda x: (x.impedance_stage.top.id, x.gripper_stage.top.id)) for r, x in ins)
+    acc_in = [(r, x) for r, x in ins if not x.abstained]
+    wrong_in = [(r, x) for r, x in acc_in if (x.impedance.id, x.gripper.id) != (r.impedance_id, r.gripper_id)]
+    acc_oos = [(r, x) for r, x in oos if not x.abstained]
+    by_kind = {k: [x for r, x in oos if r.kind == k] for k in OOS_KINDS}
     return {
-        "queries": len(rows), "in_scope": len(in_scope), "out_of_scope": len(oos),
-        "raw_accuracy_impedance": raw_imp / len(in_scope),
-        "raw_accuracy_gripper": raw_grip / len(in_scope),
-        "raw_accuracy_both": raw_both / len(in_scope),
-        "accepted": len(accepted),
-        "answered_correctly_in_scope": correct_accepted / len(in_scope),
-        "abstention_rate_in_scope": sum(x.abstained for _, x in in_scope) / len(in_scope),
-        "out_of_scope_rejected": sum(x.abstained for _, x in oos) / max(len(oos), 1),
-        "accepted_wrong": len(wrong),
-        "accepted_wrong_rate": len(wrong) / max(len(accepted), 1),
-        "accepted_wrong_examples": [
-            {"text": r.text, "expected": [r.impedance_id, r.gripper_id], "got": [x.impedance.id, x.gripper.id]}
-            for r, x in wrong],
-        "raw_accuracy_by_style": {k: v[0] / v[1] for k, v in sorted(by_style.items())},
-        "style_counts": {k: v[1] for k, v in sorted(by_style.items())},
+        "in_scope": len(ins), "out_of_scope": len(oos),
+        "top1": _ratio(raw, len(ins)),
+        "top1_impedance": _ratio(sum(x.impedance_stage.top.id == r.impedance_id for r, x in ins), len(ins)),
+        "answered_correctly": _ratio(len(acc_in) - len(wrong_in), len(ins)),
+        "abstained_in_scope": _ratio(len(ins) - len(acc_in), len(ins)),
+        "accepted_wrong_in_scope": _ratio(len(wrong_in), len(acc_in)),
+        "accepted_wrong_all": _ratio(len(wrong_in) + len(acc_oos), len(acc_in) + len(acc_oos)),
+        "accepted": len(acc_in) + len(acc_oos), "accepted_wrong": len(wrong_in) + len(acc_oos),
+        "oos_rejected": _ratio(len(oos) - len(acc_oos), len(oos)),
+        "oos_rejected_by_kind": {k: _ratio(sum(x.abstained for x in v), len(v)) for k, v in by_kind.items() if v},
+        "wrong_examples": [{"text": r.text, "style": r.style, "expected": [r.impedance_id, r.gripper_id],
+                            "got": [x.impedance.id, x.gripper.id]} for r, x in wrong_in + acc_oos],
+        "abstained_examples": [{"text": r.text, "style": r.style, "reason": x.reason} for r, x in ins if x.abstained],
     }
 
 
-def accuracy_table(res: dict, split_name: str) -> str:
-    a, b = res["two_stage"], res["one_stage"]
-    rows = [
-        ("in-scope paraphrases / out-of-scope queries", f"{a['in_scope']} / {a['out_of_scope']}",
-         f"{b['in_scope']} / {b['out_of_scope']}"),
-        ("top-1 accuracy, impedance (no abstention)", pct(a["raw_accuracy_impedance"]), pct(b["raw_accuracy_impedance"])),
-        ("top-1 accuracy, gripper (no abstention)", pct(a["raw_accuracy_gripper"]), pct(b["raw_accuracy_gripper"])),
-        ("top-1 accuracy, both (no abstention)", pct(a["raw_accuracy_both"]), pct(b["raw_accuracy_both"])),
-        ("answered correctly, in-scope (calibrated)", pct(a["answered_correctly_in_scope"]),
-         pct(b["answered_correctly_in_scope"])),
-        ("abstained, in-scope", pct(a["abstention_rate_in_scope"]), pct(b["abstention_rate_in_scope"])),
-        ("out-of-scope rejected", pct(a["out_of_scope_rejected"]), pct(b["out_of_scope_rejected"])),
-        ("accepted but wrong (of accepted)", f"{pct(a['accepted_wrong_rate'])} ({a['accepted_wrong']}/{a['accepted']})",
-         f"{pct(b['accepted_wrong_rate'])} ({b['accepted_wrong']}/{b['accepted']})"),
-    ]
-    out = [f"Accuracy, {split_name}", "", "| metric | two-stage | one-stage |", "| --- | --- | --- |"]
-    out += [f"| {m} | {x} | {y} |" for m, x, y in rows]
-    out += ["", "Top-1 accuracy (both ids, no abstention) by paraphrase style", "",
-            "| style | n | two-stage | one-stage |", "| --- | --- | --- | --- |"]
-    for style, n in a["style_counts"].items():
-        out.append(f"| {style} | {n} | {pct(a['raw_accuracy_by_style'][style])} | {pct(b['raw_accuracy_by_style'][style])} |")
+def evaluate(retriever: Retriever, rows, mode: str, styles) -> dict:
+    results = [retriever.retrieve(r.text, mode=mode) for r in rows]
+    pairs = list(zip(rows, results))
+    out = {style: score([(r, x) for r, x in pairs if r.style == style]) for style in styles}
+    out["all"] = score(pairs)
+    return out
+
+
+def style_table(res: dict, styles, title: str) -> str:
+    out = [title, "",
+           "| style | mode | in-scope / out-of-scope | top-1 (no abstention) | answered correctly | abstained in-scope "
+           "| accepted but wrong, in-scope (of accepted) | accepted but wrong, all (of accepted) | out-of-scope rejected |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for style in list(styles) + ["all"]:
+        for mode in MODES:
+            r = res[mode][style]
+            out.append(f"| {style if mode == MODES[0] else ''} | {mode.replace('_', '-')} | {r['in_scope']} / "
+                       f"{r['out_of_scope']} | {pct(r['top1'])} | {pct(r['answered_correctly'])} | "
+                       f"{pct(r['abstained_in_scope'])} | {pct(r['accepted_wrong_in_scope'])} | "
+                       f"{pct(r['accepted_wrong_all'])} ({r['accepted_wrong']}/{r['accepted']}) | "
+                       f"{pct(r['oos_rejected'])} |")
+    a = res["two_stage"]["all"]
+    kinds = ", ".join(f"{k} {pct(v)}" for k, v in a["oos_rejected_by_kind"].items())
+    out.append(f"\nOut-of-scope rejected by kind (two-stage, all styles above): {kinds}.")
     return "\n".join(out)
+
+
+def goals_line(res: dict) -> str:
+    a = res["two_stage"]["all"]
+    checks = [("top-1", a["top1"], ">=", GOALS["top1"]),
+              ("abstained in-scope", a["abstained_in_scope"], "<=", GOALS["abstained_in_scope"]),
+              ("accepted but wrong (all, of accepted)", a["accepted_wrong_all"], "<=", GOALS["accepted_wrong"]),
+              ("out-of-scope rejected", a["oos_rejected"], ">=", GOALS["oos_rejected"])]
+    parts = []
+    for name, value, op, goal in checks:
+        ok = value is not None and (value >= goal if op == ">=" else value <= goal)
+        parts.append(f"{name} {pct(value)} (goal {op} {pct(goal)}: {'met' if ok else 'MISSED'})")
+    return "Goals, two-stage, all held-out styles: " + "; ".join(parts) + "."
+
+
+def protocol() -> str:
+    return ("Protocol: whole phrasing styles are held out. Database aliases: " + ", ".join(ALIAS_STYLES)
+            + f". Thresholds fitted on: {', '.join(CALIBRATION_STYLES)} ({CALIBRATION_SPLIT.name}). "
+            f"Tested on: {', '.join(TEST_STYLES)} ({TEST_SPLIT.name}), seen by neither.")
 
 
 # ------------------------------------------------------------------ 2. latency
@@ -142,15 +180,26 @@ def latency(retriever: Retriever, rows) -> dict:
         vec2.append(e.encode_one(result.gripper_stage.query))
         t_stage2.append(time.perf_counter() - t0)
     faiss.omp_set_num_threads(1)
-    s_imp, s_grip = retriever._stages["impedance"].index, retriever._stages["gripper"].index
+    s_imp, s_grip = retriever._stages["impedance"], retriever._stages["gripper"]
     t_search = []
     for i in range(SEARCH_REPEATS):
         j = i % len(vec1)
         t0 = time.perf_counter()
-        s_imp.search(vec1[j], 3)
-        s_grip.search(vec2[j], 3)
+        s_imp.search(vec1[j])  # fetch the rows, merge them per entry
+        s_grip.search(vec2[j])
         t_search.append(time.perf_counter() - t0)
+    # The closed label set of a VLM, precomputed (Retriever.warm): embeddings skipped only.
+    vlm_labels = [e.label for e in retriever.impedance_db.entries]
+    retriever.warm(vlm_labels)
+    t_warm = []
+    for i in range(SEARCH_REPEATS // 4):
+        t0 = time.perf_counter()
+        retriever.retrieve(vlm_labels[i % len(vlm_labels)])
+        t_warm.append(time.perf_counter() - t0)
     return {
+        "vectors": [s_imp.index.ntotal, s_grip.index.ntotal],
+        "rows_fetched": [s_imp.k, s_grip.k],
+        "two_stage_precomputed_ms": ms(t_warm),
         "search_both_stages_ms": ms(t_search),
         "embed_label_ms": ms(t_label),
         "embed_stage2_query_ms": ms(t_stage2),
@@ -161,10 +210,14 @@ def latency(retriever: Retriever, rows) -> dict:
 
 def latency_table(lat: dict) -> str:
     rows = [
-        ("FAISS search after embedding, both stages (flat, 9 + 9 entries)", lat["search_both_stages_ms"], "<= 1 ms p99"),
+        (f"FAISS search + merge per entry after embedding, both stages (flat, {lat['vectors'][0]} + {lat['vectors'][1]} "
+         f"vectors, {lat['rows_fetched'][0]} + {lat['rows_fetched'][1]} rows fetched)", lat["search_both_stages_ms"],
+         "<= 1 ms p99"),
         (f"embedding, a label (median {lat['label_chars_median']:.0f} chars)", lat["embed_label_ms"], "<= 10 ms p50"),
         ("embedding, a stage-2 query (label + description)", lat["embed_stage2_query_ms"], "-"),
         ("whole two-stage retrieval (2 embeddings + 2 searches)", lat["two_stage_total_ms"], "-"),
+        ("whole two-stage retrieval of a precomputed VLM label (2 searches, margins, abstention)",
+         lat["two_stage_precomputed_ms"], "-"),
     ]
     out = ["Latency, one query at a time (ms)", "", "| what | p50 | p99 | goal |", "| --- | --- | --- | --- |"]
     out += [f"| {w} | {p50:.3f} | {p99:.3f} | {g} |" for w, (p50, p99), g in rows]
@@ -256,16 +309,21 @@ def main(argv=None) -> int:
     retriever = Retriever(impedance=load_impedance(), gripper=load_gripper())
     for text in ("warm up", "wipe the table with a sponge", "pick up the ripe tomato"):  # lazy initialisation
         retriever.retrieve(text)
-    report = {"load_average_at_start": list(os.getloadavg())}
-    tables = []
-    for split_name, path in (("test split", TEST_SPLIT), ("calibration split (thresholds fitted here)", CALIBRATION_SPLIT)):
-        rows = load_paraphrases(path)
-        res = {mode: evaluate(retriever, rows, mode) for mode in MODES}
-        tables.append(accuracy_table(res, split_name))
-        report[split_name.split(" (")[0]] = res
-        if path == TEST_SPLIT:
+    report = {"load_average_at_start": list(os.getloadavg()), "protocol": protocol()}
+    tables = [protocol()]
+    suites = (("held_out", TEST_SPLIT, TEST_STYLES, "Held-out styles (never seen by the databases or the calibration)"),
+              ("calibration", CALIBRATION_SPLIT, CALIBRATION_STYLES, "Calibration styles (thresholds fitted here)"),
+              ("legacy", LEGACY_SPLIT, None, "Issue 4's generator paraphrases (styles not held out; for comparison)"))
+    for key, path, styles, title in suites:
+        rows = load_paraphrases(path, styles=styles)
+        styles = styles or tuple(sorted({r.style for r in rows}))
+        res = {mode: evaluate(retriever, rows, mode, styles) for mode in MODES}
+        report[key] = res
+        tables.append(style_table(res, styles, title))
+        if key == "held_out":
+            tables.append(goals_line(res))
             report["latency"] = latency(retriever, rows)
-    tables.insert(1, latency_table(report["latency"]))
+    tables.insert(3, latency_table(report["latency"]))
     if not args.skip_scale:
         report["scale"] = scale(args.scale_n)
         tables.append(scale_table(report["scale"]))
@@ -275,10 +333,14 @@ def main(argv=None) -> int:
                   f"{report['load_average_at_start'][0]:.2f} at start, {report['load_average_at_end'][0]:.2f} at end "
                   f"(p99 values include interference from other processes).")
     print("\n\n".join(tables))
-    print("\nAccepted-but-wrong answers on the test split:")
     for mode in MODES:
-        for ex in report["test split"][mode]["accepted_wrong_examples"]:
-            print(f"  [{mode}] {ex['text']!r}: expected {ex['expected']}, got {ex['got']}")
+        r = report["held_out"][mode]["all"]
+        print(f"\nHeld-out styles, {mode}: accepted but wrong ({len(r['wrong_examples'])}):")
+        for ex in r["wrong_examples"]:
+            print(f"  [{ex['style']}] {ex['text']!r}: expected {ex['expected']}, got {ex['got']}")
+        print(f"Held-out styles, {mode}: abstained in-scope ({len(r['abstained_examples'])}):")
+        for ex in r["abstained_examples"]:
+            print(f"  [{ex['style']}] {ex['text']!r}: {ex['reason']}")
     if args.out:
         write_json(args.out, report)
         print(f"wrote {args.out}", file=sys.stderr)

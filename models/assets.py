@@ -332,8 +332,13 @@ def _renders(entries: list[dict], root: Path) -> list[dict]:
     rendered alone from 0.5 m above (RenderEngineVtk); a mesh that fails to load, or covers
     fewer than 30 pixels, is dropped with a log line."""
     import numpy as np
-    from pydrake.geometry import (ClippingRange, ColorRenderCamera, MakeRenderEngineVtk, RenderCameraCore,
-                                  RenderEngineVtkParams)
+    from pydrake.geometry import (
+        ClippingRange,
+        ColorRenderCamera,
+        MakeRenderEngineVtk,
+        RenderCameraCore,
+        RenderEngineVtkParams,
+    )
     from pydrake.math import RigidTransform, RollPitchYaw
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
     from pydrake.multibody.tree import SpatialInertia

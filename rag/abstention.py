@@ -7,25 +7,39 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from rag.schema import REPO_ROOT, Database
+from rag.schema import ALIAS_STYLES, REPO_ROOT, Database
 
 log = logging.getLogger(__name__)
 
 MODES = ("two_stage", "one_stage")
-CALIBRATION_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_paraphrases_calib.jsonl"
+
+# The phrasing protocol (issue 11 §5; tests/data/README.md): whole styles are held out.
+# The databases' aliases are written in rag.schema.ALIAS_STYLES (paper, terse, synonym);
+# the thresholds are fitted on CALIBRATION_STYLES only; retrieval is tested on
+# TEST_STYLES, which neither the databases nor the calibration ever saw.
+CALIBRATION_STYLES = ("instruction", "question")
+TEST_STYLES = ("descriptive", "free", "engineer")
+assert not (set(ALIAS_STYLES) & set(CALIBRATION_STYLES) or set(ALIAS_STYLES) & set(TEST_STYLES)
+            or set(CALIBRATION_STYLES) & set(TEST_STYLES)), "phrasing styles must be disjoint"
+CALIBRATION_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_phrasings_calib.jsonl"
 
 
 @dataclass(frozen=True, kw_only=True)
 class Thresholds:
-    """Accept a result only if each stage's top-1 cosine and top-1/top-2 margin reach these.
-    The defaults accept everything (no abstention)."""
+    """Accept a result only if each stage's top-1 cosine and margins reach these. The
+    defaults accept everything (no abstention; the near-miss margin is negative when a near
+    miss beats every entry)."""
 
-    # Stage 1: top-1 cosine (rejects out-of-scope labels) and top-1/top-2 margin (ambiguity).
+    # Stage 1: top-1 cosine (rejects out-of-scope labels), top-1/top-2 entry margin
+    # (ambiguity between tasks) and the margin over the best near miss (requests that look
+    # like a task but are not it).
     impedance_min_score: float = -1.0
     impedance_min_margin: float = 0.0
+    impedance_min_near_miss_margin: float = -math.inf
     # Stage 2: top-1/top-2 margin of the gripper search.
     gripper_min_margin: float = 0.0
 
@@ -37,6 +51,10 @@ class Thresholds:
             out.append(f"impedance score {impedance.score:.3f} < {self.impedance_min_score:.3f}")
         if impedance.margin < self.impedance_min_margin:
             out.append(f"impedance margin {impedance.margin:.3f} < {self.impedance_min_margin:.3f}")
+        if impedance.near_miss_margin < self.impedance_min_near_miss_margin:
+            near = impedance.near_miss
+            out.append(f"impedance margin over the near miss {near.via!r} (of {near.id}) "
+                       f"{impedance.near_miss_margin:.3f} < {self.impedance_min_near_miss_margin:.3f}")
         if gripper.margin < self.gripper_min_margin:
             out.append(f"gripper margin {gripper.margin:.3f} < {self.gripper_min_margin:.3f}")
         return out
@@ -75,6 +93,7 @@ def load_thresholds(*, impedance: Database, gripper: Database) -> dict:
                     ", ".join(changed))
     return {
         m: Thresholds(impedance_min_score=t["impedance_min_score"], impedance_min_margin=t["impedance_min_margin"],
+                      impedance_min_near_miss_margin=t.get("impedance_min_near_miss_margin", -math.inf),
                       gripper_min_margin=t["gripper_min_margin"])
         for m, t in CALIBRATION["modes"].items()
     }

@@ -1,20 +1,24 @@
-"""Calibration of the abstention thresholds on the calibration split of paraphrases
-(tests/data/retrieval_paraphrases_calib.jsonl; the benchmark's test split is never used).
+"""Calibration of the abstention thresholds on the calibration phrasings
+(tests/data/retrieval_phrasings_calib.jsonl), whose styles (rag.abstention.CALIBRATION_STYLES:
+polite instructions, questions) are neither the databases' alias styles nor the held-out
+test styles (tests/data/README.md); the test phrasings are never read here.
 
 Method (deterministic, no randomness):
 
 1. Run retrieval without abstention on every calibration query and record, per query, the
-   stage-1 top-1 cosine s1, the stage-1 margin m1 (top-1 minus top-2) and the stage-2
-   margin m2. A query is *wrong* if it is accepted and either id differs from the expected
-   one; out-of-scope queries (ids null) are wrong whenever they are accepted.
-2. The rule: accept iff s1 >= t_s and m1 >= t_m and m2 >= t_g. Candidate values of each
-   threshold are the midpoints between consecutive distinct calibration values of its
-   statistic (plus "accept all"), so a chosen threshold sits halfway between the
-   calibration points it separates.
-3. Among all candidate triples, keep those whose conservative accepted-wrong rate
+   stage-1 top-1 cosine s1, the stage-1 margin m1 (top-1 minus top-2 entry), the stage-1
+   margin over the best near miss mn and the stage-2 margin m2. A query is *wrong* if it
+   is accepted and either id differs from the expected one; out-of-scope queries (ids
+   null) are wrong whenever they are accepted.
+2. The rule: accept iff s1 >= t_s and m1 >= t_m and mn >= t_n and m2 >= t_g. Candidate
+   values of each threshold are the midpoints between consecutive distinct calibration
+   values of its statistic above its floor, plus the floor (s1: -1, "accept all"; the
+   margins: 0, so a query nearest to a near miss is never accepted), so a chosen threshold
+   sits halfway between the calibration points it separates.
+3. Among all candidate quadruples, keep those whose conservative accepted-wrong rate
    (wrong_accepted + 1) / (accepted + 1) is at most TARGET_WRONG_RATE, and choose the one
    accepting the most correct in-scope queries; ties go to the larger thresholds (safer),
-   compared as (t_s, t_m, t_g).
+   compared as (t_s, t_n, t_m, t_g).
 
 Each mode (two_stage, one_stage) is calibrated separately. `python -m rag.calibration
 --write` stores the result in rag/thresholds.py with fingerprints of what it was computed
@@ -35,12 +39,21 @@ import numpy as np
 
 from common.errors import UserError
 from common.jsonio import dumps
-from rag.abstention import CALIBRATION_SPLIT, MODES, NO_ABSTENTION, fingerprints
+from rag.abstention import (
+    CALIBRATION_SPLIT,
+    CALIBRATION_STYLES,
+    MODES,
+    NO_ABSTENTION,
+    fingerprints,
+)
 from rag.schema import REPO_ROOT
 
 log = logging.getLogger(__name__)
 
-TEST_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_paraphrases_test.jsonl"
+# The held-out phrasings (rag.abstention.TEST_STYLES): benchmarks/retrieval.py only.
+TEST_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_phrasings_test.jsonl"
+# Issue 4's paraphrases (one generator, styles not held out): a regression table only.
+LEGACY_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_paraphrases_test.jsonl"
 THRESHOLDS_MODULE = Path(__file__).resolve().parent / "thresholds.py"
 # Upper bound on the conservative rate of accepted-but-wrong answers on the calibration split.
 # A wrong answer can press an egg with pressing gains; an abstention only costs the task (the
@@ -55,10 +68,14 @@ class Paraphrase:
     impedance_id: str | None
     gripper_id: str | None
     style: str = ""
+    # "in_scope", or what an out-of-scope query is: "other_task", "near_miss", "nonsense".
+    kind: str = ""
 
 
-def load_paraphrases(path: Path | str) -> list[Paraphrase]:
-    """JSON lines {"text", "impedance_id", "gripper_id"[, "style"]}; UserError names file:line."""
+def load_paraphrases(path: Path | str, *, styles: tuple[str, ...] | None = None) -> list[Paraphrase]:
+    """JSON lines {"text", "impedance_id", "gripper_id"[, "style", "kind"]}; UserError names
+    file:line. With `styles`, a row of any other style is an error (a split holds only its
+    own styles)."""
     path = Path(path)
     rows = []
     try:
@@ -77,8 +94,11 @@ def load_paraphrases(path: Path | str) -> list[Paraphrase]:
         for key in ("impedance_id", "gripper_id"):
             if key not in obj:
                 raise UserError(f"{path}:{n}: missing field {key!r}")
+        style = obj.get("style", "")
+        if styles is not None and style not in styles:
+            raise UserError(f"{path}:{n}: style {style!r} does not belong in this split (styles: {', '.join(styles)})")
         rows.append(Paraphrase(text=obj["text"], impedance_id=obj["impedance_id"],
-                               gripper_id=obj["gripper_id"], style=obj.get("style", "")))
+                               gripper_id=obj["gripper_id"], style=style, kind=obj.get("kind", "")))
     if not rows:
         raise UserError(f"{path}: no paraphrases")
     return rows
@@ -96,6 +116,8 @@ class Observation:
     correct: bool  # both ids right (False for every out-of-scope query)
     impedance_correct: bool
     gripper_correct: bool
+    # Stage-1 margin over the best near miss (+inf without one).
+    mn: float = float("inf")
 
 
 def observe(retriever, rows: list[Paraphrase], *, mode: str) -> list[Observation]:
@@ -106,46 +128,56 @@ def observe(retriever, rows: list[Paraphrase], *, mode: str) -> list[Observation
         imp_ok = in_scope and r.impedance_stage.top.id == row.impedance_id
         grip_ok = in_scope and r.gripper_stage.top.id == row.gripper_id
         out.append(Observation(s1=r.impedance_stage.score, m1=r.impedance_stage.margin,
+                               mn=r.impedance_stage.near_miss_margin,
                                s2=r.gripper_stage.score, m2=r.gripper_stage.margin,
                                in_scope=in_scope, correct=imp_ok and grip_ok,
                                impedance_correct=imp_ok, gripper_correct=grip_ok))
     return out
 
 
-def _candidates(values: np.ndarray) -> np.ndarray:
-    v = np.unique(values)
+def _candidates(values: np.ndarray, floor: float) -> np.ndarray:
+    v = np.unique(values[np.isfinite(values)])
     mids = (v[:-1] + v[1:]) / 2.0
-    return np.concatenate([[-np.inf], mids])
+    return np.concatenate([[floor], mids[mids > floor]])
 
 
 def calibrate(obs: list[Observation], *, target: float = TARGET_WRONG_RATE) -> dict:
     """The thresholds (see the module docstring) and their calibration-split statistics."""
-    s1 = np.array([o.s1 for o in obs])
-    m1 = np.array([o.m1 for o in obs])
-    m2 = np.array([o.m2 for o in obs])
-    correct = np.array([o.correct for o in obs])
-    best = None
-    t_g = _candidates(m2)
-    pass_g = m2[None, :] >= t_g[:, None]  # (candidates, queries)
-    good_g = pass_g & correct[None, :]
-    for ts, tm in itertools.product(_candidates(s1), _candidates(m1)):
-        psm = (s1 >= ts) & (m1 >= tm)
-        if not psm.any():
+    s1, m1, mn, m2 = (np.array([getattr(o, k) for o in obs]) for k in ("s1", "m1", "mn", "m2"))
+    correct = np.array([o.correct for o in obs], dtype=np.float32)
+    t_m, t_g = _candidates(m1, 0.0), _candidates(m2, 0.0)
+    # pass_m[q, i] = m1[q] >= t_m[i]; for fixed (t_s, t_n) the accepted counts of every
+    # (t_m, t_g) pair are one matrix product.
+    pass_m = (m1[:, None] >= t_m[None, :]).astype(np.float32)
+    pass_g = (m2[:, None] >= t_g[None, :]).astype(np.float32)
+    # (t_s, t_n) in descending order: the first pair reaching a coverage is the larger one,
+    # so only a strictly better coverage replaces the best (the tie rule above). A pair whose
+    # acceptance mask was seen before, or whose mask cannot beat the best, is skipped.
+    best, seen = None, set()
+    for ts, tn in itertools.product(_candidates(s1, -1.0)[::-1], _candidates(mn, 0.0)[::-1]):
+        mask = (s1 >= ts) & (mn >= tn)
+        key = mask.tobytes()
+        if key in seen or (best is not None and (mask & correct.astype(bool)).sum() <= best[0][0]):
             continue
-        n_acc = (pass_g & psm).sum(axis=1)
-        n_good = (good_g & psm).sum(axis=1)
-        feasible = (n_acc - n_good + 1) / (n_acc + 1) <= target
-        for j in np.flatnonzero(feasible):
-            key = (int(n_good[j]), float(ts), float(tm), float(t_g[j]))
-            if best is None or key > best[0]:
-                best = (key, int(n_acc[j]), int(n_acc[j] - n_good[j]))
+        seen.add(key)
+        w = mask.astype(np.float32)
+        n_acc = (pass_m * w[:, None]).T @ pass_g
+        n_good = (pass_m * (w * correct)[:, None]).T @ pass_g
+        good = np.where((n_acc - n_good + 1) / (n_acc + 1) <= target, n_good, -1.0)
+        top = good.max()
+        if top < 0 or (best is not None and top <= best[0][0]):
+            continue
+        i, j = max(map(tuple, np.argwhere(good == top)))  # the larger (t_m, t_g) on ties
+        best = ((int(round(top)), float(ts), float(tn), float(t_m[i]), float(t_g[j])),
+                int(round(n_acc[i, j])), int(round(n_acc[i, j] - n_good[i, j])))
     if best is None:
         raise UserError(f"calibration: no thresholds reach an accepted-wrong rate <= {target}")
-    (n_good, ts, tm, tg), n_acc, wrong = best
+    (n_good, ts, tn, tm, tg), n_acc, wrong = best
     n_in = sum(o.in_scope for o in obs)
     return {
         "impedance_min_score": float(max(ts, -1.0)),
         "impedance_min_margin": float(max(tm, 0.0)),
+        "impedance_min_near_miss_margin": float(max(tn, 0.0)),
         "gripper_min_margin": float(max(tg, 0.0)),
         "calibration": {
             "queries": len(obs), "in_scope": n_in, "accepted": n_acc, "accepted_wrong": wrong,
@@ -156,8 +188,9 @@ def calibrate(obs: list[Observation], *, target: float = TARGET_WRONG_RATE) -> d
 
 
 def run(*, retriever, split: Path = CALIBRATION_SPLIT) -> dict:
-    rows = load_paraphrases(split)
-    result = {"method": "grid over midpoints, max coverage s.t. (wrong+1)/(accepted+1) <= target; see rag/calibration.py",
+    rows = load_paraphrases(split, styles=CALIBRATION_STYLES)
+    result = {"method": "grid over midpoints (4 thresholds), max coverage s.t. (wrong+1)/(accepted+1) <= target; see rag/calibration.py",
+              "styles": list(CALIBRATION_STYLES),
               "fingerprints": fingerprints(impedance=retriever.impedance_db, gripper=retriever.gripper_db, split=split),
               "modes": {}}
     for mode in MODES:
@@ -166,7 +199,8 @@ def run(*, retriever, split: Path = CALIBRATION_SPLIT) -> dict:
 
 
 def write_module(result: dict, path: Path = THRESHOLDS_MODULE) -> None:
-    text = ('"""Abstention thresholds calibrated on tests/data/retrieval_paraphrases_calib.jsonl.\n\n'
+    text = ('"""Abstention thresholds calibrated on tests/data/retrieval_phrasings_calib.jsonl (styles\n'
+            f'{", ".join(CALIBRATION_STYLES)}; the held-out test styles are never used).\n\n'
             'Generated by `python -m rag.calibration --write` (method: rag/calibration.py); do not edit.\n"""\n\n'
             f"CALIBRATION = {pprint.pformat(result, width=100, sort_dicts=True)}\n")
     path.write_text(text)

@@ -1,14 +1,29 @@
 """Two-stage retrieval of validated parameters, as HumanoidVLM (seed 000, section 2), with a
 calibrated abstention the paper does not have.
 
-Stage 1: the task label -> the impedance entry (nearest by cosine over label + description).
-Stage 2: label + the retrieved entry's description -> the gripper entry. The one-stage mode
-(label -> gripper directly) exists for the ablation.
+Stage 1: the task label -> the impedance entry. Stage 2: label + the retrieved entry's
+description -> the gripper entry. The one-stage mode (label -> gripper directly) exists for
+the ablation.
 
-Every result carries the ids, cosine scores and top-1/top-2 margins of both stages. When
-the stage-1 top-1 score, the stage-1 margin or the stage-2 margin is below its calibrated
-threshold (rag/calibration.py, stored in rag/thresholds.py), the result abstains: `fallback_parameters` gives the most compliant validated gains of the
-database on both arms and both grippers open, and the abstention is logged.
+Several vectors per entry (issue 11): each entry is indexed by its label + description
+and by each of its aliases (rag/schema.py, ALIAS_STYLES), so any phrasing can match. A
+search fetches enough vectors to see the best TOP_K distinct entries and merges them per
+entry (an entry's score is its best vector's cosine), so margins are between entries,
+never between two phrasings of the same entry. Stage 1 also indexes the entries'
+near misses ("slice the tomato"): they are no entry, only rivals with a margin of their
+own (top entry minus best near miss), so a query nearest to a near miss abstains.
+
+Every result carries the ids, cosine scores and margins of both stages. When the stage-1
+top-1 score, one of the stage-1 margins or the stage-2 margin is below its calibrated threshold
+(rag/calibration.py, stored in rag/thresholds.py), the result abstains:
+`fallback_parameters` gives the most compliant validated gains of the database on both
+arms and both grippers open, and the abstention is logged.
+
+Precomputed queries (issue 11 §6): a VLM's labels are a closed set, so `warm(labels)`
+embeds each label and the stage-2 query built from it once, at start-up, with the same
+single-query call as a live query (identical vectors, so identical ids and scores). A
+query whose exact text was warmed skips only the embedding; both FAISS searches, the
+merge, the margins and the abstention run on every call. Any other text is embedded live.
 """
 from __future__ import annotations
 
@@ -38,7 +53,8 @@ from rag.schema import (
 
 log = logging.getLogger(__name__)
 
-# Hits kept per stage in a result (for logs and the benchmark); 2 are needed for the margin.
+# Distinct entries kept per stage in a result (for logs and the benchmark); 2 are needed for
+# the margin.
 TOP_K = 3
 
 
@@ -64,15 +80,22 @@ def clean_query(text) -> str:
 @dataclass(frozen=True, kw_only=True)
 class Hit:
     id: str
+    # The entry's best cosine over its vectors.
     score: float
+    # The indexed text that gave it (label + description, or an alias; for a near miss,
+    # the near-miss phrasing).
+    via: str = ""
 
 
 @dataclass(frozen=True, kw_only=True)
 class StageResult:
-    """The nearest entries of one stage, best first."""
+    """The nearest distinct entries of one stage, best first."""
 
     query: str
     hits: tuple[Hit, ...]
+    # Stage 1: the best near-miss phrasing scoring above the last hit kept (its id is the
+    # entry it is a near miss of); None when there is none.
+    near_miss: Hit | None = None
 
     @property
     def top(self) -> Hit:
@@ -84,8 +107,15 @@ class StageResult:
 
     @property
     def margin(self) -> float:
-        """top-1 minus top-2 cosine; with a single entry, top-1 minus 0 (an orthogonal rival)."""
+        """top-1 minus top-2 entry cosine; with a single entry, top-1 minus 0 (an orthogonal
+        rival). Two phrasings of one entry never make a margin: hits are distinct entries."""
         return self.hits[0].score - (self.hits[1].score if len(self.hits) > 1 else 0.0)
+
+    @property
+    def near_miss_margin(self) -> float:
+        """top-1 entry minus the best near miss (negative when a near miss is nearer than
+        every entry); +inf when no near miss ranks among the hits."""
+        return self.hits[0].score - self.near_miss.score if self.near_miss is not None else float("inf")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -104,6 +134,8 @@ class RetrievalResult:
     embed_ms: float = 0.0
     search_ms: float = 0.0
     latency_ms: float = 0.0
+    # How many of the call's query embeddings (0-2) came from the warmed cache.
+    precomputed: int = 0
 
     @property
     def margin(self) -> float:
@@ -111,18 +143,48 @@ class RetrievalResult:
         return self.impedance_stage.margin
 
 
-@dataclass(frozen=True, kw_only=True)
 class _StageIndex:
-    database: Database
-    index: VectorIndex
+    """One database in FAISS: a vector per indexed text of every entry (index_texts) and
+    per near miss, each row owned by one entry; search merges the rows per entry."""
 
-    def search(self, vectors: np.ndarray, k: int) -> list[tuple[Hit, ...]]:
-        scores, ids = self.index.search(vectors, k)
-        ids_by_pos = self.database.ids()
-        return [
-            tuple(Hit(id=ids_by_pos[int(i)], score=float(s)) for s, i in zip(srow, irow) if i >= 0)
-            for srow, irow in zip(scores, ids)
-        ]
+    def __init__(self, *, database: Database, embedder: Embedder, config: IndexConfig):
+        rows = [(text, pos, False) for pos, e in enumerate(database.entries) for text in e.index_texts]
+        rows += [(text, pos, True) for pos, e in enumerate(database.entries) for text in e.near_misses]
+        texts, owner, near = zip(*rows)
+        self.database = database
+        self.texts = tuple(texts)
+        self._owner = np.asarray(owner, dtype=np.int64)
+        self._near = np.asarray(near, dtype=bool)
+        self._ids = database.ids()
+        self.index = VectorIndex(vectors=embedder.encode(texts), config=config)
+        # Rows to fetch so that the best TOP_K distinct entries are always among them: in
+        # the worst case all rows of the first TOP_K entries and every near miss rank first.
+        per_entry = max(len(e.index_texts) for e in database.entries)
+        self.k = min(len(texts), TOP_K * per_entry + int(self._near.sum()))
+
+    def search(self, vectors: np.ndarray, n: int = TOP_K) -> list[tuple[tuple[Hit, ...], Hit | None]]:
+        """Per query: (the best n distinct entries, best first, each scored by its best row;
+        the best near miss ranked above the n-th entry, or None)."""
+        scores, rows = self.index.search(vectors, self.k)
+        out = []
+        for srow, rrow in zip(scores, rows):
+            hits, seen, near = [], set(), None
+            for score, row in zip(srow, rrow):
+                if row < 0:
+                    continue
+                pos = int(self._owner[row])
+                if self._near[row]:
+                    if near is None:
+                        near = Hit(id=self._ids[pos], score=float(score), via=self.texts[row])
+                    continue
+                if pos in seen:  # a lower-ranked phrasing of an entry already kept
+                    continue
+                seen.add(pos)
+                hits.append(Hit(id=self._ids[pos], score=float(score), via=self.texts[row]))
+                if len(hits) == n:
+                    break
+            out.append((tuple(hits), near))
+        return out
 
 
 class Retriever:
@@ -146,15 +208,46 @@ class Retriever:
             thresholds = {m: thresholds for m in MODES}
         self.thresholds: dict[str, Thresholds] = dict(thresholds)
         t0 = time.perf_counter()
-        self._stages = {}
-        for name, db in (("impedance", impedance), ("gripper", gripper)):
-            vectors = self.embedder.encode([e.index_text for e in db.entries])
-            self._stages[name] = _StageIndex(database=db, index=VectorIndex(vectors=vectors, config=index_config))
-        log.debug("indexed %d impedance + %d gripper entries (%s) in %.0f ms", len(impedance), len(gripper),
-                  index_config.kind, 1e3 * (time.perf_counter() - t0))
+        self._stages = {name: _StageIndex(database=db, embedder=self.embedder, config=index_config)
+                        for name, db in (("impedance", impedance), ("gripper", gripper))}
+        log.debug("indexed %d impedance + %d gripper entries as %d + %d vectors (%s) in %.0f ms",
+                  len(impedance), len(gripper), self._stages["impedance"].index.ntotal,
+                  self._stages["gripper"].index.ntotal, index_config.kind, 1e3 * (time.perf_counter() - t0))
+        # Query text -> its (1, dim) embedding, filled only by `warm` (read-only arrays).
+        self._precomputed: dict[str, np.ndarray] = {}
         # The first single-query forward pass is several times slower than the rest (lazy
         # kernel set-up); pay it here so latency_ms and the first event see steady state.
         self.embedder.encode_one(impedance.entries[0].label)
+
+    # ------------------------------------------------------------------ precomputed queries
+
+    def warm(self, labels) -> int:
+        """Embeds each label of a closed set (a VLM's leaves) and the two-stage query built
+        from it, once, so that `retrieve` on exactly that text skips only the embedding.
+        Each text is embedded with the same single-query call as a live query, so results
+        are identical. Returns how many texts were newly embedded; QueryError for an
+        unusable label."""
+        added = 0
+        for text in labels:
+            label = clean_query(text)
+            for query in (label, None):
+                if query is None:  # the stage-2 query: label + the entry stage 1 finds for it
+                    hits, _ = self._stages["impedance"].search(self._precomputed[label], TOP_K)[0]
+                    query = self.stage2_query(label, self.impedance_db.get(hits[0].id))
+                if query not in self._precomputed:
+                    v = np.array(self.embedder.encode_one(query))
+                    v.setflags(write=False)
+                    self._precomputed[query] = v
+                    added += 1
+        return added
+
+    @property
+    def precomputed_queries(self) -> frozenset[str]:
+        return frozenset(self._precomputed)
+
+    def _embed(self, text: str) -> tuple[np.ndarray, bool]:
+        v = self._precomputed.get(text)
+        return (v, True) if v is not None else (self.embedder.encode_one(text), False)
 
     # ------------------------------------------------------------------ queries
 
@@ -171,19 +264,19 @@ class Retriever:
         label = clean_query(text)
         thresholds = self.thresholds[mode] if thresholds is None else thresholds
         t0 = time.perf_counter()
-        q1 = self.embedder.encode_one(label)
+        q1, hit1 = self._embed(label)
         t1 = time.perf_counter()
-        imp_hits = self._stages["impedance"].search(q1, TOP_K)[0]
+        imp_hits, near_miss = self._stages["impedance"].search(q1, TOP_K)[0]
         t2 = time.perf_counter()
-        impedance_stage = StageResult(query=label, hits=imp_hits)
+        impedance_stage = StageResult(query=label, hits=imp_hits, near_miss=near_miss)
         nearest = self.impedance_db.get(impedance_stage.top.id)
         if mode == "two_stage":
             query2 = self.stage2_query(label, nearest)
-            q2 = self.embedder.encode_one(query2)
+            q2, hit2 = self._embed(query2)
         else:
-            query2, q2 = label, q1
+            query2, q2, hit2 = label, q1, False
         t3 = time.perf_counter()
-        grip_hits = self._stages["gripper"].search(q2, TOP_K)[0]
+        grip_hits, _ = self._stages["gripper"].search(q2, TOP_K)[0]
         t4 = time.perf_counter()
         gripper_stage = StageResult(query=query2, hits=grip_hits)
         reasons = thresholds.reasons(impedance_stage, gripper_stage)
@@ -194,7 +287,7 @@ class Retriever:
             gripper=None if abstained else self.gripper_db.get(gripper_stage.top.id),
             abstained=abstained, reason="; ".join(reasons),
             embed_ms=1e3 * ((t1 - t0) + (t3 - t2)), search_ms=1e3 * ((t2 - t1) + (t4 - t3)),
-            latency_ms=1e3 * (t4 - t0),
+            latency_ms=1e3 * (t4 - t0), precomputed=int(hit1) + int(hit2),
         )
         if abstained:
             log.warning("retrieval abstained for %r (nearest %s / %s): %s; using the safe fallback",
@@ -215,7 +308,7 @@ class Retriever:
         t0 = time.perf_counter()
         q1 = self.embedder.encode(labels)
         imp = self._stages["impedance"].search(q1, TOP_K)
-        nearest = [self.impedance_db.get(h[0].id) for h in imp]
+        nearest = [self.impedance_db.get(hits[0].id) for hits, _ in imp]
         if mode == "two_stage":
             queries2 = [self.stage2_query(lab, e) for lab, e in zip(labels, nearest)]
             q2 = self.embedder.encode(queries2)
@@ -224,8 +317,9 @@ class Retriever:
         grip = self._stages["gripper"].search(q2, TOP_K)
         per_query_ms = 1e3 * (time.perf_counter() - t0) / len(labels)
         out = []
-        for label, query2, ih, gh, entry in zip(labels, queries2, imp, grip, nearest):
-            s1, s2 = StageResult(query=label, hits=ih), StageResult(query=query2, hits=gh)
+        for label, query2, (ih, near), (gh, _), entry in zip(labels, queries2, imp, grip, nearest):
+            s1 = StageResult(query=label, hits=ih, near_miss=near)
+            s2 = StageResult(query=query2, hits=gh)
             reasons = thresholds.reasons(s1, s2)
             if reasons:
                 log.debug("retrieval abstained for %r: %s", label, "; ".join(reasons))

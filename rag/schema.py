@@ -6,7 +6,13 @@ there is one, the entry and the field: malformed JSON (file, line, column), a fi
 not UTF-8, a missing or unknown field, a value of the wrong JSON type (no coercion: a gain
 vector is a list of three numbers, never a string "444"; true is not a number), a
 duplicate id, a gain that is NaN, negative, below the database floor (K_MIN, D_MIN) or above
-the envelope, an angle outside the finger joint's limits, an empty database.
+the envelope, an angle outside the finger joint's limits, an empty database, an alias or
+near-miss phrasing that is not one line of text, too long, of an unknown style, or shared
+with another entry.
+
+Phrasings (issue 11): an entry may carry `aliases`, other phrasings of the task grouped by
+style (ALIAS_STYLES), each indexed as its own vector, and (impedance entries) `near_misses`,
+requests that look like the task but are not it, indexed as rivals (rag/retrieval.py).
 
 This module imports neither torch nor FAISS, so validating a database is cheap.
 """
@@ -15,7 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
@@ -24,7 +30,7 @@ from common.envelope import D_MAX, K_MAX, check_gain_vector, check_gripper_angle
 from common.errors import UserError
 from common.paths import REPO
 from common.types import ARMS
-from common.validation import is_number
+from common.validation import error, is_number
 
 REPO_ROOT = REPO
 DATABASE_DIR = REPO_ROOT / "databases"
@@ -45,11 +51,28 @@ ID_PATTERN = re.compile(r"^[a-z][a-z0-9_]*$")
 K_MIN = 0.1
 D_MIN = 0.1
 
+# The styles an entry's `aliases` are written in (databases/README.md). The phrasings that
+# calibrate the abstention and the ones that test retrieval use other styles
+# (rag/abstention.py: CALIBRATION_STYLES, TEST_STYLES); tests check the three sets are disjoint.
+ALIAS_STYLES = {
+    "paper": "the label as the VLM emits it (the question tree's leaf), or the task's row name in the "
+             "paper's impedance table ('Grasp from table (R)')",
+    "terse": "an imperative of 2 to 5 words ('wipe spill', 'grab the teddy')",
+    "synonym": "another name of the task's object or surface, as a short noun phrase, optionally with a verb "
+               "('tissue-paper cup', 'teddy bear', 'cherry tomato')",
+}
+# Longest alias or near-miss phrasing, in characters (a phrasing, not a paragraph), and the
+# most phrasings one field of one entry may hold.
+MAX_PHRASE_CHARS = 200
+MAX_PHRASES = 64
+
 _TOP_KEYS = {"schema": True, "units": False, "entries": True}
-_IMPEDANCE_KEYS = {"id": True, "label": True, "description": True, "arms": True, "provenance": True}
+_IMPEDANCE_KEYS = {"id": True, "label": True, "description": True, "arms": True, "provenance": True,
+                   "aliases": False, "near_misses": False}
 _GAIN_KEYS = {"K": True, "D": True}
 _GRIPPER_KEYS = {
     "id": True, "label": True, "description": True, "material": True, "angle": True, "provenance": True,
+    "aliases": False,
 }
 
 
@@ -75,11 +98,21 @@ class ImpedanceEntry:
     arms: Mapping[str, ArmGains]
     # Where the numbers come from ("source" is required, the rest free-form).
     provenance: Mapping[str, Any]
+    # Other phrasings of the task by style (ALIAS_STYLES): each is one more vector of the entry.
+    aliases: Mapping[str, tuple[str, ...]] = field(default_factory=lambda: MappingProxyType({}))
+    # Requests that share the task's objects or motion but are not the task ("slice the
+    # tomato"): indexed as rivals, so a query nearest to one of them abstains.
+    near_misses: tuple[str, ...] = ()
 
     @property
     def index_text(self) -> str:
-        """The text embedded in the index for this entry."""
+        """The main text embedded in the index for this entry."""
         return f"{self.label}. {self.description}"
+
+    @property
+    def index_texts(self) -> tuple[str, ...]:
+        """Every text embedded for this entry: index_text first, then the aliases."""
+        return (self.index_text,) + alias_texts(self.aliases)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -94,11 +127,23 @@ class GripperEntry:
     # Finger closing angle per arm, radians, inside the envelope's joint limits.
     angle: Mapping[str, float]
     provenance: Mapping[str, Any]
+    # Other names of the object by style (ALIAS_STYLES); each is one more vector.
+    aliases: Mapping[str, tuple[str, ...]] = field(default_factory=lambda: MappingProxyType({}))
+    near_misses: tuple[str, ...] = ()  # gripper entries have none (stage 1 rejects near misses)
 
     @property
     def index_text(self) -> str:
         materials = ", ".join(sorted(set(self.material.values())))
         return f"{self.label}. {self.description} Material: {materials}."
+
+    @property
+    def index_texts(self) -> tuple[str, ...]:
+        return (self.index_text,) + alias_texts(self.aliases)
+
+
+def alias_texts(aliases: Mapping[str, tuple[str, ...]]) -> tuple[str, ...]:
+    """The aliases of an entry in file order (style by style)."""
+    return tuple(a for style in aliases for a in aliases[style])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -124,15 +169,19 @@ class Database:
         raise KeyError(entry_id)
 
     def text_fingerprint(self) -> str:
-        """sha256 over (id, indexed text) of every entry: changes iff retrieval can change.
-        Gains and angles are not part of it, so recalibrating numbers keeps the
+        """sha256 over (id, indexed texts, near misses) of every entry: changes iff retrieval
+        can change. Gains and angles are not part of it, so recalibrating numbers keeps the
         abstention calibration valid."""
         h = hashlib.sha256()
         for e in self.entries:
             h.update(e.id.encode())
             h.update(b"\0")
-            h.update(e.index_text.encode())
-            h.update(b"\0")
+            for text in e.index_texts:
+                h.update(text.encode())
+                h.update(b"\0")
+            for text in e.near_misses:
+                h.update(b"near_miss:" + text.encode())
+                h.update(b"\0")
         return h.hexdigest()
 
 
@@ -252,6 +301,80 @@ def _where(path: Path, i: int, obj: Any) -> str:
     return f"{path}: entries[{i}]"
 
 
+def _phrase(x: Any, *, where: str, field: str) -> str:
+    """One alias or near-miss phrasing: one line of text, UTF-8, at most MAX_PHRASE_CHARS."""
+    if not isinstance(x, str):
+        raise error(where, field, f"must be a string, got {type(x).__name__}")
+    text = x.strip()
+    if not text:
+        raise error(where, field, "must be a non-empty string")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as e:
+        raise error(where, field, f"is not valid UTF-8 text (character {e.start}: {text[e.start]!r})") from None
+    if any(ord(c) < 32 or ord(c) == 127 for c in text):
+        raise error(where, field, "must be one line of text (no newlines or control characters)")
+    if len(text) > MAX_PHRASE_CHARS:
+        raise error(where, field, f"is {len(text)} characters; at most {MAX_PHRASE_CHARS} (a phrasing, not a paragraph)")
+    return " ".join(text.split())
+
+
+def _phrase_list(value: Any, *, where: str, field: str) -> tuple[str, ...]:
+    if not isinstance(value, list) or not value:
+        raise error(where, field, f"must be a non-empty list of strings, got {type(value).__name__}"
+                    if not isinstance(value, list) else "must be a non-empty list of strings, got []")
+    if len(value) > MAX_PHRASES:
+        raise error(where, field, f"has {len(value)} phrasings; at most {MAX_PHRASES}")
+    return tuple(_phrase(x, where=where, field=f"{field}[{j}]") for j, x in enumerate(value))
+
+
+def _aliases(obj: dict, *, where: str) -> Mapping[str, tuple[str, ...]]:
+    if "aliases" not in obj:
+        return MappingProxyType({})
+    value = obj["aliases"]
+    if not isinstance(value, dict) or not value:
+        raise error(where, "aliases", "must be a non-empty object keyed by style "
+                    f"({', '.join(ALIAS_STYLES)}), each a list of strings")
+    for style in value:
+        if style not in ALIAS_STYLES:
+            raise error(where, f"aliases.{style}", f"unknown style (styles: {', '.join(ALIAS_STYLES)})")
+    return MappingProxyType({style: _phrase_list(v, where=where, field=f"aliases.{style}")
+                             for style, v in value.items()})
+
+
+def _near_misses(obj: dict, *, where: str) -> tuple[str, ...]:
+    return _phrase_list(obj["near_misses"], where=where, field="near_misses") if "near_misses" in obj else ()
+
+
+def _phrasings(e) -> list[tuple[str, str]]:
+    """(field, text) of every phrasing of an entry: the label, the aliases, the near misses."""
+    out = [("label", e.label)]
+    out += [(f"aliases.{style}[{j}]", a) for style, texts in e.aliases.items() for j, a in enumerate(texts)]
+    out += [(f"near_misses[{j}]", t) for j, t in enumerate(e.near_misses)]
+    return out
+
+
+def _no_shared_phrasings(entries: list, *, path: Path) -> None:
+    """A phrasing (case and spacing aside) belongs to one entry, and is either a phrasing of
+    the task or a near miss, never both: otherwise retrieval would have no margin to find."""
+    seen: dict[str, tuple[int, str, bool]] = {}
+    for i, e in enumerate(entries):
+        for name, text in _phrasings(e):
+            key = " ".join(text.lower().split())
+            near = name.startswith("near_misses")
+            if key in seen:
+                j, first, first_near = seen[key]
+                if j == i and near == first_near:
+                    if "label" in (name, first):  # a `paper` alias may be the label itself
+                        continue
+                    raise error(f"{path}: entries[{i}] ({e.id})", name, f"{text!r} repeats {first}")
+                other = "this entry's" if j == i else f"entries[{j}] ({entries[j].id})"
+                raise error(f"{path}: entries[{i}] ({e.id})", name,
+                            f"{text!r} is also {other} {first}: a phrasing must belong to one entry, "
+                            "as a phrasing or as a near miss, not both")
+            seen[key] = (i, name, near)
+
+
 def _no_duplicates(entries: list, *, path: Path) -> None:
     seen: dict[str, int] = {}
     for i, e in enumerate(entries):
@@ -282,8 +405,11 @@ def parse_impedance(data: Any, *, path: Path, sha256: str = "") -> Database:
             description=_text(obj, "description", where=where),
             arms=MappingProxyType({a: arms[a] for a in ARMS if a in arms}),
             provenance=_provenance(obj, where=where),
+            aliases=_aliases(obj, where=where),
+            near_misses=_near_misses(obj, where=where),
         ))
     _no_duplicates(entries, path=path)
+    _no_shared_phrasings(entries, path=path)
     return Database(path=Path(path), kind="impedance", entries=tuple(entries), sha256=sha256)
 
 
@@ -312,8 +438,10 @@ def parse_gripper(data: Any, *, path: Path, sha256: str = "") -> Database:
             material=MappingProxyType({a: materials[a] for a in ARMS if a in materials}),
             angle=MappingProxyType({a: angles[a] for a in ARMS if a in angles}),
             provenance=_provenance(obj, where=where),
+            aliases=_aliases(obj, where=where),
         ))
     _no_duplicates(entries, path=path)
+    _no_shared_phrasings(entries, path=path)
     return Database(path=Path(path), kind="gripper", entries=tuple(entries), sha256=sha256)
 
 

@@ -105,8 +105,13 @@ def test_distractor_splits_are_disjoint_sized_and_render():
     with pytest.raises(UserError):
         assets.distractors("val")
     # All of them at once in one plant, drawn in one image.
-    from pydrake.geometry import (ClippingRange, ColorRenderCamera, MakeRenderEngineVtk, RenderCameraCore,
-                                  RenderEngineVtkParams)
+    from pydrake.geometry import (
+        ClippingRange,
+        ColorRenderCamera,
+        MakeRenderEngineVtk,
+        RenderCameraCore,
+        RenderEngineVtkParams,
+    )
     from pydrake.math import RollPitchYaw
     from pydrake.systems.sensors import CameraInfo
 

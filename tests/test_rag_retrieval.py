@@ -13,12 +13,7 @@ from common.envelope import GRIPPER_OPEN
 from common.errors import UserError
 from rag import embedder as embedder_module
 from rag.abstention import NO_ABSTENTION, Thresholds
-from rag.calibration import (
-    CALIBRATION_SPLIT,
-    TEST_SPLIT,
-    fingerprints,
-    load_paraphrases,
-)
+from rag.calibration import LEGACY_SPLIT, fingerprints, load_paraphrases
 from rag.embedder import MAX_QUERY_CHARS, Embedder, model_dir
 from rag.index import INDEX_KINDS, IndexConfig, VectorIndex
 from rag.retrieval import QueryError, Retriever, default_retriever
@@ -226,20 +221,20 @@ def test_stored_calibration_matches_the_current_databases_and_split(retriever):
     assert CALIBRATION["modes"]["two_stage"]["calibration"]["accepted_wrong"] == 0
 
 
-def test_calibration_and_test_splits_are_disjoint_and_large_enough():
-    test, calib = load_paraphrases(TEST_SPLIT), load_paraphrases(CALIBRATION_SPLIT)
-    assert sum(r.impedance_id is not None for r in test) >= 200
-    assert not {r.text.lower() for r in test} & {r.text.lower() for r in calib}
+def test_legacy_paraphrase_split_is_valid():
+    rows = load_paraphrases(LEGACY_SPLIT)
+    assert sum(r.impedance_id is not None for r in rows) >= 200
     imp, grip = set(load_impedance().ids()), set(load_gripper().ids())
-    for r in test + calib:
+    for r in rows:
         assert (r.impedance_id is None) == (r.gripper_id is None)
         assert r.impedance_id is None or (r.impedance_id in imp and r.gripper_id in grip)
-    assert {r.impedance_id for r in test} - {None} == imp
+    assert {r.impedance_id for r in rows} - {None} == imp
 
 
-def test_two_stage_accuracy_and_confident_errors_on_the_test_split(retriever):
-    """Regression floor (benchmarks/retrieval.py prints the full table)."""
-    rows = load_paraphrases(TEST_SPLIT)
+def test_two_stage_accuracy_and_confident_errors_on_the_legacy_paraphrases(retriever):
+    """Regression floor on issue 4's generator paraphrases (now a comparison table: the
+    held-out styles of issue 11 are in tests/test_rag_phrasings.py)."""
+    rows = load_paraphrases(LEGACY_SPLIT)
     results = retriever.retrieve_many([r.text for r in rows])
     in_scope = [(r, x) for r, x in zip(rows, results) if r.impedance_id is not None]
     raw_correct = sum(x.impedance_stage.top.id == r.impedance_id and x.gripper_stage.top.id == r.gripper_id

@@ -5,12 +5,14 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 
 import pytest
 
 from common.envelope import GRIPPER_CLOSED, GRIPPER_OPEN
 from common.errors import UserError
 from rag.schema import (
+    ALIAS_STYLES,
     GRIPPER_PATH,
     IMPEDANCE_PATH,
     load_gripper,
@@ -228,3 +230,83 @@ def test_parse_keeps_entries_immutable():
     with pytest.raises(TypeError):
         db.entries[0].arms["left"] = None  # MappingProxyType
     assert math.isclose(db.get("wipe_table").arms["right"].K[0], 3.5)
+
+
+# ------------------------------------------------------------------ phrasings (issue 11 §5)
+
+
+def test_shipped_entries_carry_aliases_in_the_declared_styles_and_near_misses():
+    imp, grip = load_impedance(), load_gripper()
+    for e in imp.entries:
+        assert set(e.aliases) == set(ALIAS_STYLES), e.id
+        assert e.label in e.aliases["paper"]  # the label as the VLM emits it
+        assert len(e.near_misses) >= 3, e.id
+        assert e.index_texts[0] == e.index_text and len(e.index_texts) == 1 + sum(map(len, e.aliases.values()))
+    for e in grip.entries:
+        assert set(e.aliases) <= set(ALIAS_STYLES) and e.aliases, e.id
+        assert e.near_misses == ()
+
+
+def test_a_database_without_aliases_still_loads_with_one_text_per_entry(tmp_path):
+    data = _raw(IMPEDANCE_PATH)
+    for e in data["entries"]:
+        del e["aliases"], e["near_misses"]
+    db = load_impedance(_write(tmp_path, data))
+    assert all(e.aliases == {} and e.near_misses == () and e.index_texts == (e.index_text,) for e in db.entries)
+
+
+def test_text_fingerprint_covers_aliases_and_near_misses(tmp_path):
+    base = load_impedance().text_fingerprint()
+    for key in ("aliases", "near_misses"):
+        data = _raw(IMPEDANCE_PATH)
+        target = data["entries"][0][key]
+        (target["terse"] if key == "aliases" else target).append("brand new phrasing")
+        assert load_impedance(_write(tmp_path, data)).text_fingerprint() != base, key
+
+
+def _set(data, i, key, value):
+    data["entries"][i][key] = value
+
+
+@pytest.mark.parametrize("mutate, field, what", [
+    (lambda d: _set(d, 5, "aliases", ["wipe spill"]), "aliases", "must be a non-empty object keyed by style"),
+    (lambda d: _set(d, 5, "aliases", {}), "aliases", "must be a non-empty object keyed by style"),
+    (lambda d: d["entries"][5]["aliases"].update(slang=["wipe it"]), "aliases.slang", "unknown style"),
+    (lambda d: d["entries"][5]["aliases"].update(terse="wipe spill"), "aliases.terse",
+     "must be a non-empty list of strings, got str"),
+    (lambda d: d["entries"][5]["aliases"].update(terse=[]), "aliases.terse", r"must be a non-empty list of strings, got \[\]"),
+    (lambda d: d["entries"][5]["aliases"]["terse"].insert(1, "   "), r"aliases.terse\[1\]", "must be a non-empty string"),
+    (lambda d: d["entries"][5]["aliases"]["terse"].insert(0, 3), r"aliases.terse\[0\]", "must be a string, got int"),
+    (lambda d: d["entries"][5]["aliases"]["synonym"].append("wipe\nthe table"), r"aliases.synonym\[7\]", "one line"),
+    (lambda d: d["entries"][5]["aliases"]["synonym"].append("x" * 201), r"aliases.synonym\[7\]", "at most 200"),
+    (lambda d: d["entries"][5]["aliases"]["synonym"].append("sponge \ud800"), r"aliases.synonym\[7\]", "not valid UTF-8"),
+    (lambda d: d["entries"][5]["aliases"]["terse"].append("Grasp the wooden block from the  TABLE and lift it"),
+     r"aliases.terse\[7\]", r"also entries\[4\] \(grasp_lift\) label"),
+    (lambda d: d["entries"][5]["aliases"]["terse"].append("wash the car"), r"near_misses\[5\]",
+     r"also this entry's aliases.terse\[7\]"),
+    (lambda d: d["entries"][5]["aliases"]["terse"].append("wipe spill"), r"aliases.terse\[7\]",
+     r"repeats aliases.terse\[2\]"),
+    (lambda d: _set(d, 5, "near_misses", "wash the car"), "near_misses", "must be a non-empty list of strings"),
+    (lambda d: _set(d, 5, "near_misses", ["wash the car"] * 65), "near_misses", "at most 64"),
+])
+def test_bad_aliases_are_one_line_naming_file_entry_and_field(tmp_path, mutate, field, what):
+    data = _raw(IMPEDANCE_PATH)
+    mutate(data)
+    path = _write(tmp_path, json.dumps(data, ensure_ascii=True))
+    with pytest.raises(UserError) as e:
+        load_impedance(path)
+    msg = _one_line_error(e)
+    assert msg.startswith(f"{path}: entries[5] (wipe_table): ")
+    assert re.search(f": {field}: .*{what}", msg), msg
+
+
+def test_gripper_entries_take_aliases_but_no_near_misses(tmp_path):
+    data = _raw(GRIPPER_PATH)
+    data["entries"][5]["aliases"]["terse"].append("the tomato")  # the tomato entry's alias
+    with pytest.raises(UserError, match=r"entries\[7\] \(tomato\): aliases.terse\[0\]: 'the tomato' is also "
+                                         r"entries\[5\] \(sponge\) aliases.terse\[2\]"):
+        load_gripper(_write(tmp_path, data, "g.json"))
+    data = _raw(GRIPPER_PATH)
+    data["entries"][0]["near_misses"] = ["open the hand"]
+    with pytest.raises(UserError, match="unknown field 'near_misses'"):
+        load_gripper(_write(tmp_path, data, "g.json"))

@@ -184,3 +184,17 @@ def test_selected_parameters_survive_context_clone(real):
     params = selector.GetOutputPort("control_parameters").Eval(clone)
     assert params.impedance_id == "lift_plush_toy"
     assert params.left.gripper_angle == real.gripper_db.get("plush_toy").angle["left"]
+
+
+def test_labels_are_precomputed_at_construction_and_give_the_same_parameters(real):
+    from rag.retrieval import Retriever
+
+    fresh = Retriever(impedance=real.impedance_db, gripper=real.gripper_db, embedder=real.embedder)
+    labels = ["wipe the table with a sponge", "pick up the ripe tomato", "x" * 10_000]  # an unusable one is skipped
+    warmed = RagSelector(retriever=fresh, labels=labels)
+    assert {"wipe the table with a sponge", "pick up the ripe tomato"} <= fresh.precomputed_queries
+    plain = RagSelector(retriever=real)
+    for label in labels[:2]:
+        task = _task(label)
+        assert _step(warmed, _standalone(warmed, task)) == _step(plain, _standalone(plain, task))
+    assert fresh.retrieve(labels[0]).precomputed == 2

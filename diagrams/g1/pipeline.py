@@ -181,12 +181,15 @@ def add_parameter_source(builder, source: ParameterSource, cfg: G1StationConfig,
         vlm = builder.AddSystem(make_vlm_classifier(source.vlm, trust_remote_code=source.trust_remote_code))
         builder.Connect(image_port, vlm.get_color_image_input_port())
         task_port = vlm.get_task_inference_output_port()
+        labels = tuple(vlm.classifier.tree.labels.values())  # the tree's leaves: a closed set
     else:
         pinned = builder.AddNamedSystem("pinned_label", ConstantValueSource(Value(TaskInference(
             label=source.label, confidence=1.0, source="pinned"))))
         task_port = pinned.get_output_port()
+        labels = (source.label,)
     # Labels the perception model is not confident about give retrieval's safe fallback.
-    selector = builder.AddSystem(RagSelector(retriever=default_retriever(),
+    # The labels it can produce are embedded once, when the selector is built.
+    selector = builder.AddSystem(RagSelector(retriever=default_retriever(), labels=labels,
                                              min_label_confidence=cfg.perception.min_label_confidence))
     builder.Connect(task_port, selector.get_task_inference_input_port())
     out = selector.get_control_parameters_output_port()

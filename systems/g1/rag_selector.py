@@ -1,15 +1,19 @@
 """RagSelector: task label in, validated control parameters out (HumanoidVLM, seed 000,
 sections 2-3), with the calibrated abstention of rag/retrieval.py.
 
-The retrieval (two MiniLM embeddings and two FAISS searches, ~10-30 ms) runs only in
-unrestricted-update events, and only when the label changed: at initialization, and in a
-periodic check. The result is a small frozen `ControlParameters` kept in abstract state;
-the output port reads that state. The embedder and the indexes are members (the
-`Retriever`), never state.
+The retrieval (two MiniLM embeddings and two FAISS searches, ~10-30 ms; with the
+perception model's closed label set passed as `labels`, the embeddings of those labels and
+their stage-2 queries are computed once in the constructor and a call costs the searches,
+well under 1 ms) runs only in unrestricted-update events, and only when the label changed:
+at initialization, and in a periodic check. The result is a small frozen
+`ControlParameters` kept in abstract state; the output port reads that state. The
+embedder and the indexes are members (the `Retriever`), never state.
 """
 from __future__ import annotations
 
 import logging
+import time
+from collections.abc import Iterable
 
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
@@ -59,7 +63,8 @@ class RagSelector(LeafSystem):
 
     def __init__(self, *, retriever: Retriever, mode: str = "two_stage",
                  min_label_confidence: float = 0.0,
-                 label_check_period: float = LABEL_CHECK_PERIOD_S, name: str = "rag_selector"):
+                 label_check_period: float = LABEL_CHECK_PERIOD_S, labels: Iterable[str] = (),
+                 name: str = "rag_selector"):
         """
         Args:
             retriever: the embedder + indexes over the two databases (rag.retrieval);
@@ -68,6 +73,9 @@ class RagSelector(LeafSystem):
             min_label_confidence: labels whose TaskInference.confidence is below this give
                 the safe fallback; 0 accepts every label (retrieval still may abstain).
             label_check_period: seconds between label checks (see LABEL_CHECK_PERIOD_S).
+            labels: the labels perception can produce (a question tree's leaves, a pinned
+                label): embedded once here (`Retriever.warm`); any other label is embedded
+                when it arrives. Both searches, the margins and the abstention run per label.
             name: system name.
         """
         super().__init__()
@@ -78,6 +86,11 @@ class RagSelector(LeafSystem):
         if not (label_check_period > 0.0):
             raise UserError(f"RagSelector: label_check_period must be positive, got {label_check_period!r}")
         self._retriever = retriever
+        for label in labels:
+            try:
+                retriever.warm([label])
+            except UserError as e:  # an unusable pinned label: the fallback when it arrives
+                log.debug("%s: label %r not precomputed: %s", name, label[:80], e)
         self._mode = mode
         self._min_confidence = float(min_label_confidence)
         self.set_name(name)
@@ -139,12 +152,16 @@ class RagSelector(LeafSystem):
                         self.get_name(), task.label, task.confidence, self._min_confidence)
             return r.fallback_parameters(
                 note=f"label confidence {task.confidence:.2f} < {self._min_confidence:.2f}")
+        t0 = time.perf_counter()
         try:
             result = r.retrieve(task.label, mode=self._mode)
         except UserError as e:  # empty or oversized label: a documented fallback, not a crash
             log.warning("%s: %s; using the safe fallback", self.get_name(), e)
             return r.fallback_parameters(note=str(e))
         params = r.control_parameters(result)
-        if not result.abstained:
-            log.info("%s: %r -> %s", self.get_name(), task.label, params.note)
+        retrieval_ms = 1e3 * (time.perf_counter() - t0)
+        # Image -> K, D, angle: the classification (TaskInference.latency_ms) + this retrieval.
+        log.info("%s: %r -> %s; latency %.1f ms (perception %.1f + retrieval %.1f, %d of 2 embeddings precomputed)",
+                 self.get_name(), task.label, params.note, task.latency_ms + retrieval_ms, task.latency_ms,
+                 retrieval_ms, result.precomputed)
         return params
