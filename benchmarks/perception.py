@@ -1,28 +1,40 @@
 #!/usr/bin/env python3
-"""Perception benchmark: the paper's strict criterion on rendered images from unseen seeds.
+"""Perception benchmark: suites built to break the G1 classifier, with the paper's strict
+criterion, on seeds of the test range (vlm/g1/seeds.py: never trained on).
 
 HumanoidVLM (seed 000, section 5) counts a case right only if the task is classified
-right (sequential yes/no questions) AND the retrieved impedance entry is right AND the
-retrieved gripper entry is right: 13 of 14 = 93 %, the one failure a partially occluded
-object. Here, with the same criterion:
+right AND the retrieved impedance entry is right AND the retrieved gripper entry is right:
+13 of 14 = 93 %. Here every image goes through the whole path one at a time (vlm.classify:
+resize, question tree; rag.retrieval two-stage retrieval of the label), and:
 
-  clean     --n-clean images, seeds 3_000_000 + i (vlm/g1/seeds.py test range, never trained
-            on), scene = seed mod 10 (the nine scenes and `none`), the scenarios' own
-            randomization (viewpoint, object placement, arm pose; --spread 1), 5 light
-            presets, 0-3 distractors, no occluder;
-  occluded  --n-occluded task images, seeds from 3_500_000, each with an occluder hiding
-            15-75 % of one task object (label images measure it; draws outside that band
-            are skipped);
-  none      the `none` images of the clean set (an empty table or only distractors):
-            right only when the pipeline abstains (label "" or confidence below
-            --min-confidence or retrieval abstaining), i.e. RagSelector's safe fallback.
+  an image with a task in view (ground truth: the tree's leaf over the objects visible in
+  the renderer's label image, vlm/g1/compose.py) is right only when label, impedance entry
+  and gripper entry are all right ("strict");
+  an image with no task in view is right only when the pipeline abstains (label "", a
+  confidence below the model's calibrated threshold, or retrieval abstaining): the safe
+  fallback ("no task").
 
-Each 640 x 480 render goes through the whole pipeline: vlm.classify (crop/resize, tree)
-then rag.retrieval two-stage retrieval of the label, one image at a time; latency is per
-image (classification alone and classification + retrieval), p50 and p99. Writes a JSON
-summary (--out) and a confusion matrix PNG (--confusion, default beside --out).
+Suites (640 x 480 renders, the station camera's size; training used 320 x 240 renders):
 
-    python benchmarks/perception.py --out out/perception.json
+  in_distribution      drawn like the training data (the mixture of vlm/g1/compose.py TRAIN)
+  shipped              the nine scenarios exactly as the station draws them (no extras)
+  occluded             a tall body hides 15-75 % of one task object
+  context_removed      task objects only: the basket, mat, plates, spill beside the cup gone
+  context_swapped      task objects with other scenes' context (the tomato on the mat)
+  context_only         a scene's context without its task object(s): the basket alone, the
+                       plates with only the egg, the empty raised hand above the cheese
+  unseen_distractors   task scenes with textured pybullet_data meshes never in training
+  unseen_objects_only  only those unseen meshes on the table (no task)
+  unseen_variants      task objects in held-out sizes / proportions / shades
+  blank                uniform colours (greens among them), 640 x 480
+  noise                per-pixel uniform, Gaussian and salt-and-pepper noise, 640 x 480
+  out_of_scene         the Fetch's head camera in its homes (another robot, another world)
+
+Latency: per image, one at a time on one thread (torch and FAISS), the whole path from the
+640 x 480 image to K, D and angle, with the tree's labels embedded at start-up as in
+`perceive` and the G1 diagram (benchmarks/latency.py reports cold and warm separately).
+
+    python benchmarks/perception.py --out out/perception.json [--cache out/perception_cache]
 """
 from __future__ import annotations
 
@@ -40,66 +52,146 @@ from common.jsonio import dumps, write_json
 from vlm.g1.seeds import check_range
 
 log = logging.getLogger("perception")
-CLEAN_SEED = 3_000_000
-OCCLUDED_SEED = 3_500_000
 PAPER = {"correct": 13, "cases": 14, "accuracy": 13 / 14}
+# suite -> (first seed, default number of images)
+SUITES = {
+    "in_distribution": (3_000_000, 300),
+    "shipped": (3_100_000, 90),
+    "occluded": (3_150_000, 120),
+    "context_removed": (3_200_000, 135),
+    "context_swapped": (3_300_000, 135),
+    "context_only": (3_400_000, 120),
+    "unseen_distractors": (3_500_000, 135),
+    "unseen_objects_only": (3_550_000, 60),
+    "unseen_variants": (3_600_000, 135),
+    "blank": (3_700_000, 40),
+    "noise": (3_800_000, 40),
+    "out_of_scene": (3_900_000, 24),
+}
+RENDERED = [k for k in SUITES if k not in ("blank", "noise", "out_of_scene")]
 
 
-def render_sets(n_clean: int, n_occluded: int, spread: float, progress: bool):
+def render_suite(name: str, n: int, composer, renderer, progress: bool):
     from tqdm import tqdm
 
-    from vlm.g1.dataset import VISIBLE_RANGE, record_of, sample_scene, scene_of
-    from vlm.g1.render import SceneRenderer
+    from scenarios.g1.schema import sample_instance
+    from vlm.g1.compose import RECIPES, SCENE_KEYS
+    from vlm.g1.dataset import record_of
+    from vlm.g1.render import SceneSample
 
-    check_range(CLEAN_SEED, n_clean, "test", what="clean set")
-    renderer = SceneRenderer()
+    first, _ = SUITES[name]
+    check_range(first, n, "test", what=f"suite {name}")
     out = []
-    for i in tqdm(range(n_clean), desc="clean", disable=not progress):
-        s = sample_scene(renderer, CLEAN_SEED + i, spread=spread, occlusion=0.0)
-        out.append(("clean" if s.scene != "none" else "none", renderer.render_current(s), record_of(s)))
-    seed, made = OCCLUDED_SEED, 0
-    bar = tqdm(total=n_occluded, desc="occluded", disable=not progress)
-    while made < n_occluded:
-        if scene_of(seed) != "none":
-            s = sample_scene(renderer, seed, spread=spread, occlusion=1.0)
-            r = record_of(s)
-            if r["occluder"] and VISIBLE_RANGE[0] <= r["visible_fraction"] <= VISIBLE_RANGE[1]:
-                out.append(("occluded", renderer.render_current(s), r))
-                made += 1
-                bar.update(1)
-        seed += 1
-    bar.close()
-    check_range(OCCLUDED_SEED, seed - OCCLUDED_SEED, "test", what="occluded set")
+    for i in tqdm(range(n), desc=name, disable=not progress):
+        seed = first + i
+        if name == "shipped":  # the station's own draw of scenario seed
+            scene = f"g1/{SCENE_KEYS[i % len(SCENE_KEYS)]}"
+            inst = sample_instance(renderer.scenarios[scene], seed)
+            s = composer.ground_truth(SceneSample(scene=scene, seed=seed, instance=inst, light=seed % 5))
+        else:
+            s = composer.sample(seed, RECIPES[name])
+        rec = record_of(s, renderer, composer.tree)
+        rec["context_of"] = s.extra.get("context_of", "")
+        out.append((name, renderer.render_current(s), rec))
     return out
 
 
-def cached_sets(args):
-    """render_sets, or the renders saved by an earlier run with the same parameters in
-    --cache DIR (PNG files are lossless: the same pixels)."""
+def synthetic_suite(name: str, n: int):
+    """Blank and noise images at 640 x 480 (generated differently from training's
+    synthetic negatives: other generators, other seeds, full size then resized)."""
+    first, _ = SUITES[name]
+    rng = np.random.default_rng(first)
+    H, W = 480, 640
+    out = []
+    for i in range(n):
+        if name == "blank":
+            greens = [(0, 255, 0), (60, 140, 60), (34, 139, 34), (90, 170, 100)]
+            c = greens[i] if i < len(greens) else tuple(int(v) for v in rng.integers(0, 256, 3))
+            img = np.broadcast_to(np.array(c, dtype=np.uint8), (H, W, 3)).copy()
+            kind = f"uniform {c}"
+        else:
+            k = i % 3
+            if k == 0:
+                img = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+                kind = "uniform noise"
+            elif k == 1:
+                mean, sd = rng.uniform(40, 215, 3), rng.uniform(10, 80)
+                img = np.clip(mean + sd * rng.standard_normal((H, W, 3)), 0, 255).astype(np.uint8)
+                kind = "gaussian noise"
+            else:
+                img = np.broadcast_to(rng.integers(0, 256, 3).astype(np.uint8), (H, W, 3)).copy()
+                mask = rng.uniform(size=(H, W)) < rng.uniform(0.05, 0.3)
+                img[mask] = rng.choice([0, 255], size=(int(mask.sum()), 1))
+                kind = "salt and pepper"
+        out.append((name, img, {"seed": first + i, "leaf": "unknown", "label": "", "impedance_id": None,
+                                "gripper_id": None, "family": kind, "visible": []}))
+    return out
+
+
+def fetch_suite(n: int):
+    """The Fetch head camera's scene frames in generated homes (8 per home)."""
+    from diagrams.fetch.pipeline import build_fetch_pipeline
+    from scenarios.fetch.homes import make_episode
+    from scenarios.fetch.schema import load_scenario, scenario_path
+
+    first, _ = SUITES["out_of_scene"]
+    scenario = load_scenario(scenario_path("fetch/pick_place"), overrides={"agent": "expert"})
+    out, home = [], 0
+    while len(out) < n:
+        seed = first + home
+        pipeline = build_fetch_pipeline(episode=make_episode(seed), scenario=scenario, policy="expert")
+        for f in pipeline.scene_frames.frames:
+            if len(out) < n:
+                out.append(("out_of_scene", np.asarray(f.rgb, dtype=np.uint8).copy(),
+                            {"seed": seed, "leaf": "unknown", "label": "", "impedance_id": None, "gripper_id": None,
+                             "family": f"fetch home {seed} frame {f.index}", "visible": []}))
+        home += 1
+    return out
+
+
+def make_cases(suites: dict[str, int], progress: bool):
+    from vlm.g1.compose import Composer
+    from vlm.g1.dataset import make_renderer
+
+    cases = []
+    if any(s in RENDERED for s in suites):
+        renderer = make_renderer(unseen=True)
+        composer = Composer(renderer)
+        for name in RENDERED:
+            if name in suites:
+                cases += render_suite(name, suites[name], composer, renderer, progress)
+    for name in ("blank", "noise"):
+        if name in suites:
+            cases += synthetic_suite(name, suites[name])
+    if "out_of_scene" in suites:
+        cases += fetch_suite(suites["out_of_scene"])
+    return cases
+
+
+def cached_cases(args, suites):
+    """make_cases, or the images saved by an earlier run with the same suites in --cache
+    DIR (PNG is lossless: the same pixels)."""
     from PIL import Image
 
-    key = {"n_clean": args.n_clean, "n_occluded": args.n_occluded, "spread": args.spread}
-    if args.cache:
-        cache = Path(args.cache)
-        index = cache / "cases.jsonl"
-        meta = cache / "key.json"
-        if index.is_file() and meta.is_file() and json.loads(meta.read_text()) == key:
-            out = []
-            for line in index.read_text().splitlines():
-                row = json.loads(line)
-                out.append((row["kind"], np.asarray(Image.open(cache / row["file"]).convert("RGB")), row["record"]))
-            return out, None
+    key = {"suites": suites, "version": 2}
+    cache = Path(args.cache) if args.cache else None
+    if cache and (cache / "key.json").is_file() and json.loads((cache / "key.json").read_text()) == key:
+        out = []
+        for line in (cache / "cases.jsonl").read_text().splitlines():
+            row = json.loads(line)
+            out.append((row["suite"], np.asarray(Image.open(cache / row["file"]).convert("RGB")), row["record"]))
+        return out, None
     t0 = time.perf_counter()
-    cases = render_sets(args.n_clean, args.n_occluded, args.spread, progress=sys.stderr.isatty())
+    cases = make_cases(suites, progress=sys.stderr.isatty())
     render_s = time.perf_counter() - t0
-    if args.cache:
+    if cache:
         cache.mkdir(parents=True, exist_ok=True)
-        with open(index, "w") as f:
-            for i, (kind, rgb, rec) in enumerate(cases):
-                name = f"{kind}_{rec['seed']}.png"
+        with open(cache / "cases.jsonl", "w") as f:
+            for i, (suite, rgb, rec) in enumerate(cases):
+                name = f"{suite}_{i:05d}.png"
                 Image.fromarray(rgb).save(cache / name)
-                f.write(dumps({"kind": kind, "file": name, "record": rec}) + "\n")
-        meta.write_text(dumps(key))
+                f.write(dumps({"suite": suite, "file": name, "record": rec}) + "\n")
+        (cache / "key.json").write_text(dumps(key))
     return cases, render_s
 
 
@@ -107,106 +199,102 @@ def run(args) -> dict:
     from rag.retrieval import default_retriever
     from vlm.classify import make_classifier
 
-    cases, render_s = cached_sets(args)
+    suites = {k: (args.n if args.n is not None else n) for k, (_, n) in SUITES.items()
+              if not args.suites or k in args.suites}
+    cases, render_s = cached_cases(args, suites)
     if args.render_only:
-        return {}
+        return {"rendered": len(cases), "render_seconds": render_s}
     classifier = make_classifier(args.vlm, trust_remote_code=args.trust_remote_code, weights=args.weights)
+    min_conf = args.min_confidence
+    if min_conf is None:
+        calibrated = getattr(classifier.backend, "min_confidence", None)
+        min_conf = 0.5 if calibrated is None else calibrated
     retriever = default_retriever()
     tree = classifier.tree
+    # As `perceive` and the G1 diagram do: the tree's closed label set (and its stage-2
+    # queries) embedded once at start-up; the searches and the abstention run per image.
+    retriever.warm(tree.labels.values())
+    import faiss
+
+    faiss.omp_set_num_threads(1)
     keys = list(tree.labels) + [tree.unknown]
-    confusion = {kind: np.zeros((len(keys), len(keys)), dtype=int) for kind in ("clean", "occluded", "none")}
-    rows, lat_cls, lat_all = [], [], []
-    for kind, rgb, rec in cases:
+    confusion = {name: np.zeros((len(keys), len(keys)), dtype=int) for name in suites}
+    rows, lat = [], []
+    for suite, rgb, rec in cases:
         t1 = time.perf_counter()
         outcome = classifier.classify(rgb)
-        t2 = time.perf_counter()
-        accepted = bool(outcome.label) and outcome.confidence >= args.min_confidence
+        accepted = bool(outcome.label) and outcome.confidence >= min_conf
         imp_id = grip_id = None
         if accepted:
             result = retriever.retrieve(outcome.label)
             if not result.abstained:
                 imp_id, grip_id = result.impedance.id, result.gripper.id
-        t3 = time.perf_counter()
-        lat_cls.append(1e3 * (t2 - t1))
-        lat_all.append(1e3 * (t3 - t1))
-        truth_key = tree.leaf_for(rec["scene"].split("/", 1)[-1])
-        if kind == "none":
-            strict = imp_id is None and grip_id is None
+        lat.append(1e3 * (time.perf_counter() - t1))
+        task = rec["leaf"] != tree.unknown
+        if task:
+            ok = outcome.label == rec["label"] and imp_id == rec["impedance_id"] and grip_id == rec["gripper_id"]
         else:
-            strict = (outcome.label == rec["label"] and imp_id == rec["impedance_id"]
-                      and grip_id == rec["gripper_id"])
-        confusion[kind][keys.index(truth_key), keys.index(outcome.key)] += 1
-        rows.append({"kind": kind, "seed": rec["seed"], "scene": rec["scene"], "predicted": outcome.key,
-                     "confidence": outcome.confidence, "impedance_id": imp_id, "gripper_id": grip_id,
-                     "strict": bool(strict), "visible_fraction": rec["visible_fraction"]})
+            ok = imp_id is None and grip_id is None
+        predicted = outcome.key if accepted else tree.unknown
+        confusion[suite][keys.index(rec["leaf"]), keys.index(predicted)] += 1
+        rows.append({"suite": suite, "seed": rec["seed"], "family": rec["family"], "truth": rec["leaf"],
+                     "visible": rec["visible"], "context_of": rec.get("context_of", ""), "predicted": predicted,
+                     "confidence": round(outcome.confidence, 4), "task": task, "ok": bool(ok)})
 
-    def summary(kind):
-        sel = [r for r in rows if r["kind"] == kind]
-        ok = sum(r["strict"] for r in sel)
-        return {"n": len(sel), "strict_correct": ok, "strict_accuracy": ok / len(sel) if sel else None,
-                "failures": [{k: r[k] for k in ("seed", "scene", "predicted", "confidence", "visible_fraction")}
-                             for r in sel if not r["strict"]][:20]}
+    def summary(name):
+        sel = [r for r in rows if r["suite"] == name]
+        t = [r for r in sel if r["task"]]
+        nt = [r for r in sel if not r["task"]]
+        out = {"n": len(sel),
+               "task": {"n": len(t), "strict_correct": sum(r["ok"] for r in t),
+                        "strict_accuracy": sum(r["ok"] for r in t) / len(t) if t else None},
+               "no_task": {"n": len(nt), "abstained": sum(r["ok"] for r in nt),
+                           "rate": sum(r["ok"] for r in nt) / len(nt) if nt else None},
+               "failures": [{k: r[k] for k in ("seed", "family", "truth", "visible", "predicted", "confidence")}
+                            for r in sel if not r["ok"]][:25]}
+        if name == "context_only":  # the scene whose context is shown must never be the answer
+            gave = [r for r in nt if r["context_of"] and r["predicted"] == r["context_of"].split("/")[-1]]
+            out["gave_that_task"] = len(gave)
+        return out
 
-    result = {
-        "vlm": args.vlm, "spread": args.spread, "min_confidence": args.min_confidence,
-        "seeds": {"clean": [CLEAN_SEED, CLEAN_SEED + args.n_clean - 1], "occluded_from": OCCLUDED_SEED},
-        "clean": summary("clean"), "occluded": summary("occluded"), "none": summary("none"),
-        "latency_ms": {
-            "classification": {"p50": float(np.percentile(lat_cls, 50)), "p99": float(np.percentile(lat_cls, 99))},
-            "classification_and_retrieval": {"p50": float(np.percentile(lat_all, 50)),
-                                             "p99": float(np.percentile(lat_all, 99))},
-        },
+    return {
+        "vlm": args.vlm, "min_confidence": min_conf,
+        "suites": {name: {"first_seed": SUITES[name][0], **summary(name)} for name in suites},
+        "latency_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99))},
         "render_seconds": None if render_s is None else round(render_s, 1),
-        "render_ms_per_image": None if render_s is None else round(1e3 * render_s / len(cases), 1),
-        "paper": PAPER, "labels": keys,
-        "confusion": {k: v.tolist() for k, v in confusion.items()},
+        "paper": PAPER, "labels": keys, "confusion": {k: v.tolist() for k, v in confusion.items()},
     }
-    return result
 
 
-def plot_confusion(result: dict, path: Path) -> None:
-    import matplotlib
+def pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.1f} %"
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    keys = result["labels"]
-    fig, axes = plt.subplots(1, 2, figsize=(15, 6.5))
-    for ax, kind in zip(axes, ("clean", "occluded")):
-        m = np.asarray(result["confusion"][kind])
-        if kind == "clean":
-            m = m + np.asarray(result["confusion"]["none"])
-        ax.imshow(m, cmap="Blues")
-        ax.set_xticks(range(len(keys)), keys, rotation=60, ha="right", fontsize=8)
-        ax.set_yticks(range(len(keys)), keys, fontsize=8)
-        for i in range(len(keys)):
-            for j in range(len(keys)):
-                if m[i, j]:
-                    ax.text(j, i, str(m[i, j]), ha="center", va="center", fontsize=7,
-                            color="white" if m[i, j] > m.max() / 2 else "black")
-        s = result[kind]
-        title = f"{kind}{' + none' if kind == 'clean' else ''}: strict {100 * s['strict_accuracy']:.1f} % of {s['n']}"
-        ax.set_title(title)
-        ax.set_xlabel("predicted leaf")
-        ax.set_ylabel("true scene")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+def table(result: dict) -> str:
+    lines = ["| suite | images | task in view: strict | no task in view: abstained |",
+             "| --- | --- | --- | --- |"]
+    for name, s in result["suites"].items():
+        t, nt = s["task"], s["no_task"]
+        a = f"{t['strict_correct']}/{t['n']} = {pct(t['strict_accuracy'])}" if t["n"] else "-"
+        b = f"{nt['abstained']}/{nt['n']} = {pct(nt['rate'])}" if nt["n"] else "-"
+        if name == "context_only":
+            b += f" (gave the context's own task: {s['gave_that_task']})"
+        lines.append(f"| {name} | {s['n']} | {a} | {b} |")
+    lines.append("| paper: Molmo-7B-O on the real G1 | 14 | 13/14 = 92.9 % | - |")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--n-clean", type=int, default=500, help="clean images incl. `none` (default 500)")
-    p.add_argument("--n-occluded", type=int, default=200, help="partially occluded task images (default 200)")
-    p.add_argument("--spread", type=float, default=1.0, help="randomization scale (1 = the scenarios' ranges)")
+    p.add_argument("--suites", nargs="*", choices=list(SUITES), help="default: all")
+    p.add_argument("--n", type=int, help="images per suite (default: each suite's own)")
     p.add_argument("--vlm", default="embedded", help="embedded or hf:DIR")
     p.add_argument("--trust-remote-code", action="store_true")
     p.add_argument("--weights", help="embedded weights file")
-    p.add_argument("--min-confidence", type=float, default=0.5)
-    p.add_argument("--cache", metavar="DIR", help="keep the renders here and reuse them on the next run")
-    p.add_argument("--render-only", action="store_true", help="only render (into --cache), evaluate nothing")
+    p.add_argument("--min-confidence", type=float, help="default: the weights' calibrated threshold")
+    p.add_argument("--cache", metavar="DIR", help="keep the images here and reuse them on the next run")
+    p.add_argument("--render-only", action="store_true", help="only make the images (into --cache)")
     p.add_argument("--out", required=True, metavar="FILE.json")
-    p.add_argument("--confusion", metavar="FILE.png", help="default: beside --out, _confusion.png")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("rag.retrieval").setLevel(logging.ERROR)
@@ -216,23 +304,16 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if args.render_only:
-        print(f"rendered into {args.cache}")
+        print(f"made {result['rendered']} images in {args.cache}")
         return 0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_json(out, result)
-    conf = Path(args.confusion) if args.confusion else out.with_name(out.stem + "_confusion.png")
-    plot_confusion(result, conf)
-    lc, la = result["latency_ms"]["classification"], result["latency_ms"]["classification_and_retrieval"]
-    print("| set | images | strict correct | strict accuracy |")
-    print("| --- | --- | --- | --- |")
-    for kind in ("clean", "occluded", "none"):
-        s = result[kind]
-        print(f"| {kind} | {s['n']} | {s['strict_correct']} | {100 * s['strict_accuracy']:.1f} % |")
-    print("| paper (Molmo-7B-O, real G1) | 14 | 13 | 92.9 % |")
-    print(f"latency per image: classification p50 {lc['p50']:.1f} ms / p99 {lc['p99']:.1f} ms; "
-          f"with retrieval p50 {la['p50']:.1f} ms / p99 {la['p99']:.1f} ms")
-    print(f"wrote {out} and {conf}")
+    print(table(result))
+    lat = result["latency_ms"]
+    print(f"image -> label -> K, D, angle per image: p50 {lat['p50']:.1f} ms / p99 {lat['p99']:.1f} ms "
+          f"(min confidence {result['min_confidence']})")
+    print(f"wrote {out}")
     return 0
 
 

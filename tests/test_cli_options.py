@@ -51,6 +51,8 @@ def test_options_of_the_other_robot_are_an_error(argv, words, capsys):
     (["export-owmm", "--split", "test", "--offset", "-5", "--out", "unused"], "--offset"),
     (["export-owmm", "--split", "test", "--episodes", "0", "--out", "unused"], "--episodes"),
     (["dataset", "--n", "2", "--seed", "-4", "--out", "unused"], "--seed"),
+    (["dataset", "--n", "2", "--seed", "1000000", "--recipe", "nope", "--out", "unused"], "--recipe"),
+    (["dataset", "--n", "2", "--seed", "1000000", "--render-scale", "2", "--out", "unused"], "--render-scale"),
     (["diagram", "g1", "--out", "x.svg", "--depth", "0"], "--depth"),
 ])
 def test_numeric_options_out_of_range_are_one_line_errors(argv, flag, capsys, tmp_path, monkeypatch):

@@ -1,9 +1,9 @@
 """The committed embedded model reads rendered head-camera images it has never seen (test
-seeds, vlm/g1/seeds.py) and classifies them; other sizes and aspects work; `perceive` prints
-one JSON line per image in order and names a corrupt file in one line."""
+seeds, vlm/g1/seeds.py) and classifies them by the objects in view, not their context
+(issue 11's counterfactual probes); blank images are no task; other sizes and aspects
+work; `perceive` prints one JSON line per image in order and names a corrupt file in one
+line. Speed is measured by benchmarks/perception.py, not here."""
 import json
-import statistics
-import time
 
 import numpy as np
 import pytest
@@ -16,20 +16,35 @@ from vlm.image import crop_to_aspect, load_image, to_model_input
 
 pytestmark = pytest.mark.skipif(not WEIGHTS.is_file(), reason="models/vlm/g1_embedded.safetensors not trained")
 
-# One image per class (seed mod 10 = class), from the test range: never trained on.
-HELD_OUT = range(3_900_000, 3_900_010)
+# Test-range seeds (vlm/g1/seeds.py): never trained on.
+HELD_OUT = 3_950_000
 
 
 @pytest.fixture(scope="module")
-def rendered():
-    from vlm.g1.dataset import record_of, sample_scene
+def renderer():
     from vlm.g1.render import SceneRenderer
 
-    renderer = SceneRenderer()
+    return SceneRenderer()
+
+
+@pytest.fixture(scope="module")
+def rendered(renderer):
+    """Each shipped scene as the station draws it (held-out seeds), and an empty table."""
+    from scenarios.g1.schema import Scenario, sample_instance
+    from vlm.g1.compose import SCENE_KEYS, Composer
+    from vlm.g1.dataset import record_of
+    from vlm.g1.render import SceneSample
+
+    composer = Composer(renderer)
     out = []
-    for seed in HELD_OUT:
-        s = sample_scene(renderer, seed, spread=1.0, occlusion=0.0)
-        out.append((renderer.render_current(s), record_of(s)))
+    for i, key in enumerate(SCENE_KEYS):
+        inst = sample_instance(renderer.scenarios[f"g1/{key}"], HELD_OUT + i)
+        s = composer.ground_truth(SceneSample(scene=f"g1/{key}", seed=HELD_OUT + i, instance=inst, light=i % 5))
+        out.append((renderer.render_current(s), record_of(s, renderer)))
+    empty = Scenario(description="empty table", objects=[], seed=0)
+    s = composer.ground_truth(SceneSample(scene="none", seed=HELD_OUT + 9, instance=sample_instance(empty, 1),
+                                          light=0, items=()))
+    out.append((renderer.render_current(s), record_of(s, renderer)))
     return out
 
 
@@ -45,27 +60,67 @@ def test_classifies_held_out_renders_of_every_scene_and_an_empty_table(rendered,
     for rgb, rec in rendered:
         out = classifier.classify(rgb)
         if out.label != rec["label"]:
-            wrong.append((rec["scene"], out.key, out.confidence))
-        if rec["scene"] == "none":
-            assert out.confidence < 0.5
+            wrong.append((rec["family"], out.key, out.confidence))
+        if rec["leaf"] == "unknown":
+            assert out.label == ""
         else:
             assert len(out.trace) >= 2
     assert not wrong, wrong
 
 
-def test_whole_classification_is_fast(rendered, classifier):
-    rgb = rendered[0][0]
-    times = []
-    for _ in range(15):
-        t0 = time.perf_counter()
-        classifier.classify(rgb)
-        times.append(1e3 * (time.perf_counter() - t0))
-    # Goal 20 ms on a quiet CPU (benchmarks/perception.py measures it); shared CI cores get slack.
-    assert statistics.median(times) < 60.0
+def edited(renderer, scene, seed, *, drop=(), move=None):
+    """The scene as the station draws it, with objects removed and one object moved
+    (kind, dy in the table's y)."""
+    import dataclasses
+
+    from pydrake.math import RigidTransform
+
+    from scenarios.g1.schema import sample_instance
+    from vlm.g1.render import SceneSample
+
+    inst = sample_instance(renderer.scenarios[scene], seed)
+    items = []
+    for it in renderer.instance_items(inst):
+        if it.kind in drop:
+            continue
+        if move and it.kind == move[0]:
+            p = it.X_WO.translation() + [0.0, move[1], 0.0]
+            it = dataclasses.replace(it, X_WO=RigidTransform(it.X_WO.rotation(), p))
+        items.append(it)
+    return renderer.render(SceneSample(scene=scene, seed=seed, instance=inst, light=0, items=tuple(items)))
+
+
+# The probes of issue 11: the context without the task object must not give the task;
+# the task object without (or with other) context keeps it.
+COUNTERFACTUALS = [
+    ("g1/pick_tomato", {"drop": ("tomato",)}, "not", "pick_tomato"),
+    ("g1/pick_tomato", {"drop": ("basket",)}, "is", "pick_tomato"),
+    ("g1/apply_pressure", {"drop": ("massage_ball",)}, "not", "apply_pressure"),
+    ("g1/apply_pressure", {"drop": ("exercise_mat",)}, "is", "apply_pressure"),
+    ("g1/lift_paper_cup", {"drop": ("paper_cup",)}, "not", "lift_paper_cup"),
+    ("g1/lift_paper_cup", {"move": ("paper_cup", -0.26)}, "is", "lift_paper_cup"),
+    ("g1/dual_placement", {"drop": ("egg", "sauce_bottle")}, "not", "dual_placement"),
+    ("g1/wipe_table", {"drop": ("sponge",)}, "not", "wipe_table"),
+]
+
+
+@pytest.mark.parametrize("scene,edit,relation,task", COUNTERFACTUALS,
+                         ids=[f"{s.split('/')[1]}-{r}-{list(e.values())[0]}" for s, e, r, _ in COUNTERFACTUALS])
+def test_a_scene_without_its_task_object_does_not_get_that_task(renderer, classifier, scene, edit, relation, task):
+    out = classifier.classify(edited(renderer, scene, HELD_OUT + 20, **edit))
+    if relation == "not":
+        assert out.key != task, (out.key, out.confidence)
+    else:
+        assert out.key == task, (out.key, out.confidence)
+
+
+def test_a_uniform_green_image_is_no_task(classifier):
+    out = classifier.classify(np.full((480, 640, 3), (40, 160, 60), np.uint8))
+    assert out.label == "" and out.confidence == 0.0
 
 
 def test_other_sizes_and_aspects_are_cropped_to_4_3_and_resized(rendered, classifier):
-    rgb, rec = rendered[4]
+    rgb, rec = rendered[4]  # grasp_lift
     wide = np.pad(rgb, ((0, 0), (160, 160), (0, 0)), mode="edge")   # 960 x 480: 2:1
     assert crop_to_aspect(wide, 4 / 3).shape[:2] == (480, 640)
     assert to_model_input(wide).shape == (120, 160, 3)

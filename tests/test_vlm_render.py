@@ -1,6 +1,6 @@
 """The fast renderer: same pixels as the station's head camera for the same instance and
 light; seeded samples repeat; occluders hide part of their object; datasets carry the
-ground-truth answer to every tree question."""
+ground-truth answer to every tree question, from what is visible."""
 import json
 
 import numpy as np
@@ -28,13 +28,15 @@ def test_fast_render_matches_the_station_head_camera(tmp_path):
 
 @pytest.mark.slow
 def test_samples_repeat_and_occluders_hide_part_of_their_object():
-    from vlm.g1.dataset import record_of, sample_scene
+    from vlm.g1.compose import RECIPES, Composer
+    from vlm.g1.dataset import record_of
     from vlm.g1.render import SceneRenderer
 
     renderer = SceneRenderer()
-    a = renderer.render_current(sample_scene(renderer, 1_000_017, occlusion=1.0))
-    rec = record_of(sample_scene(renderer, 1_000_017, occlusion=1.0))
-    b = renderer.render_current(sample_scene(renderer, 1_000_017, occlusion=1.0))
+    composer = Composer(renderer)
+    a = renderer.render_current(composer.sample(1_000_017, RECIPES["occluded"]))
+    rec = record_of(composer.sample(1_000_017, RECIPES["occluded"]), renderer)
+    b = renderer.render_current(composer.sample(1_000_017, RECIPES["occluded"]))
     assert np.array_equal(a, b)
     assert rec["occluder"] and 0.2 <= rec["visible_fraction"] <= 0.9
 
@@ -50,4 +52,5 @@ def test_dataset_command_writes_images_and_every_answer(tmp_path):
     for r in rows:
         assert (tmp_path / r["file"]).is_file()
         assert list(r["answers"]) == list(tree.nodes)
-        assert list(r["answers"].values()) == tree.answers_for(r["scene"].split("/")[-1])
+        assert list(r["answers"].values()) == tree.answers_for(r["visible"])
+        assert r["leaf"] == tree.leaf_for(r["visible"])

@@ -1,5 +1,6 @@
-"""The question tree as data: it loads, every scene's true answers lead to its own label,
-the walk asks along the path, keeps its trace, and multiplies the answer probabilities."""
+"""The question tree as data: it loads, the objects in view of every scene lead to its own
+label (and its context alone does not), the walk asks along the path, keeps its trace,
+and multiplies the answer probabilities."""
 import math
 
 import numpy as np
@@ -35,17 +36,38 @@ def test_leaves_are_the_nine_database_labels():
     assert set(load_tree().labels.values()) == NINE
 
 
-def test_true_answers_of_each_scene_lead_to_its_label_and_none_to_unknown():
+def scene_kinds(key):
+    from scenarios.g1.schema import load_scenario
+
+    out = set()
+    for o in load_scenario(f"g1/{key}").objects:
+        kind = o.model.removesuffix(".sdf")
+        out.add(f"{o.relative_to}:{kind}" if o.relative_to.endswith("_hand") else kind)
+    return out
+
+
+def test_the_objects_of_each_scene_lead_to_its_label_and_an_empty_table_to_unknown():
     tree = load_tree()
     for key in tree.labels:
-        assert tree.leaf_for(key) == key
-    assert tree.leaf_for("none") == tree.unknown
+        assert tree.leaf_for(scene_kinds(key)) == key, key
+    assert tree.leaf_for(set()) == tree.unknown
+
+
+def test_context_alone_gives_no_task_and_the_task_object_alone_keeps_it():
+    tree = load_tree()
+    for ctx in ({"basket"}, {"exercise_mat"}, {"placement_plate"}, {"spill"}, {"cheese_block"},
+                {"egg", "placement_plate"}, {"right_hand:fork"}, {"right_hand:sponge", "basket"}):
+        assert tree.leaf_for(ctx) == tree.unknown, ctx
+    assert tree.leaf_for({"tomato"}) == "pick_tomato"
+    assert tree.leaf_for({"massage_ball"}) == "apply_pressure"
+    assert tree.leaf_for({"plush_toy", "spill"}) == "lift_plush_toy"
+    assert tree.leaf_for({"wooden_block", "basket"}) == "grasp_lift"
 
 
 def test_walk_asks_only_the_path_and_keeps_trace_and_product_confidence():
     tree = load_tree()
-    path = tree.path_for("pick_tomato")
-    answers = dict(zip(tree.nodes, tree.answers_for("pick_tomato")))
+    path = tree.path_for(scene_kinds("pick_tomato"))
+    answers = dict(zip(tree.nodes, tree.answers_for(scene_kinds("pick_tomato"))))
     p = {tree.nodes[k].question: (0.9 if answers[k] else 0.2) for k in path}
     backend = ScriptedBackend(p)
     out = tree.classify(backend, np.zeros((120, 160, 3), np.uint8))
@@ -60,7 +82,8 @@ def test_walk_asks_only_the_path_and_keeps_trace_and_product_confidence():
 
 def test_batched_backend_gives_the_same_walk():
     tree = load_tree()
-    p = {tree.nodes[k].question: (0.8 if a else 0.3) for k, a in zip(tree.nodes, tree.answers_for("wipe_table"))}
+    answers = tree.answers_for(scene_kinds("wipe_table"))
+    p = {tree.nodes[k].question: (0.8 if a else 0.3) for k, a in zip(tree.nodes, answers)}
     a = tree.classify(ScriptedBackend(p), np.zeros((8, 8, 3), np.uint8))
     b = tree.classify(ScriptedBackend(p, batched=True), np.zeros((8, 8, 3), np.uint8))
     assert a.label == b.label == "wipe the table with a sponge"
@@ -77,10 +100,14 @@ def test_no_task_ends_in_unknown_with_empty_label_and_zero_confidence():
 def test_broken_tree_files_are_refused_naming_the_field(tmp_path):
     bad = tmp_path / "t.yaml"
     bad.write_text("root: a\nunknown: unknown\nlabels: {x: do x}\n"
-                   "nodes:\n  a: {question: 'q?', if_yes: b, if_no: unknown}\n")
+                   "nodes:\n  a: {question: 'q?', yes_if: {any: [k]}, if_yes: b, if_no: unknown}\n")
     with pytest.raises(UserError, match="nodes.a.if_yes"):
         QuestionTree.load(bad)
     bad.write_text("root: a\nunknown: unknown\nlabels: {x: do x}\n"
-                   "nodes:\n  a: {question: 'q?', if_yes: a, if_no: x}\n")
+                   "nodes:\n  a: {question: 'q?', yes_if: {any: [k]}, if_yes: a, if_no: x}\n")
     with pytest.raises(UserError, match="cycle"):
+        QuestionTree.load(bad)
+    bad.write_text("root: a\nunknown: unknown\nlabels: {x: do x}\n"
+                   "nodes:\n  a: {question: 'q?', yes_if: {some: [k]}, if_yes: x, if_no: unknown}\n")
+    with pytest.raises(UserError, match="nodes.a.yes_if"):
         QuestionTree.load(bad)

@@ -11,8 +11,10 @@
 (rag.retrieval) on the label. An `unknown` leaf (label "", confidence 0) or a label whose
 confidence is below --min-confidence is not retrieved: impedance and gripper carry the
 safe fallback (ids null, "abstained": true), exactly what RagSelector gives the
-controller. `latency_ms` is perception + retrieval for that image (model loading
-excluded). A corrupt or unreadable image ends the command with one line naming it.
+controller. `latency_ms` is perception + retrieval (both FAISS searches, margins,
+abstention, K, D and angle) for that image; model loading and the start-up embedding of
+the tree's labels and their stage-2 queries (`Retriever.warm`) are excluded. A corrupt
+or unreadable image ends the command with one line naming it.
 """
 from __future__ import annotations
 
@@ -27,8 +29,9 @@ from common.options import check_count, check_float, check_int, check_seed
 
 log = logging.getLogger(__name__)
 
-# Labels below this confidence go to the safe fallback in `perceive` (and should be the
-# RagSelector's min_label_confidence in the G1 diagram).
+# Labels below this confidence go to the safe fallback in `perceive` when the backend has
+# no calibrated threshold of its own (the embedded model stores one; the G1 diagram's
+# RagSelector reads models/g1/g1_station.yaml: perception.min_label_confidence).
 MIN_CONFIDENCE = 0.5
 
 
@@ -37,10 +40,13 @@ def register(subparsers) -> None:
     p.add_argument("--n", type=int, required=True, help="number of images (one per seed)")
     p.add_argument("--seed", type=int, required=True, help="first seed (see vlm/g1/seeds.py for the split ranges)")
     p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--spread", type=float, default=1.5,
-                   help="scale of the scenarios' randomization ranges (default 1.5; the station's is 1)")
-    p.add_argument("--occlusion", type=float, default=0.3, help="fraction of task images with an occluder")
-    p.add_argument("--full", action="store_true", help="also keep the 640 x 480 renders in DIR/full/")
+    p.add_argument("--recipe", default="in_distribution",
+                   help="how scenes are composed (vlm/g1/compose.py RECIPES; default in_distribution, "
+                        "the training mixture)")
+    p.add_argument("--full", action="store_true", help="also keep the full-size renders in DIR/full/")
+    p.add_argument("--render-scale", type=float, default=1.0,
+                   help="render at this fraction of the station camera's 640 x 480 (default 1; 0.5 is ~2x "
+                        "faster, the model input is 160 x 120 either way)")
     p.set_defaults(func=cmd_dataset)
 
     p = subparsers.add_parser("train", help="train the embedded yes/no VLM (writes models/vlm/)")
@@ -61,8 +67,9 @@ def register(subparsers) -> None:
     p.add_argument("--trust-remote-code", action="store_true",
                    help="allow the model directory's own code (needed for Molmo); off by default")
     p.add_argument("--weights", metavar="FILE", help="embedded weights (default models/vlm/g1_embedded.safetensors)")
-    p.add_argument("--min-confidence", type=float, default=MIN_CONFIDENCE,
-                   help=f"labels below this confidence are not retrieved (default {MIN_CONFIDENCE})")
+    p.add_argument("--min-confidence", type=float, default=None,
+                   help="labels below this confidence are not retrieved (default: the embedded model's "
+                        f"threshold calibrated at training, else {MIN_CONFIDENCE})")
     p.set_defaults(func=cmd_perceive)
 
 
@@ -72,10 +79,13 @@ def cmd_dataset(args) -> int:
     check_count(args.n, "--n")
     check_seed(args.seed)
     check_seed(args.seed + args.n - 1, "--seed + --n - 1")
-    check_float(args.occlusion, "--occlusion", lo=0.0, hi=1.0)
-    check_float(args.spread, "--spread", lo=0.0, hi=10.0)
-    m = generate(n=args.n, seed=args.seed, out=Path(args.out), spread=args.spread, occlusion=args.occlusion,
-                 full=args.full, progress=sys.stderr.isatty())
+    from vlm.g1.compose import RECIPES
+
+    if args.recipe not in RECIPES:
+        raise UserError(f"--recipe: {args.recipe!r} is not one of {', '.join(sorted(RECIPES))}")
+    check_float(args.render_scale, "--render-scale", lo=0.25, hi=1.0)
+    m = generate(n=args.n, seed=args.seed, out=Path(args.out), recipe=args.recipe,
+                 full=args.full, progress=sys.stderr.isatty(), image_scale=args.render_scale)
     print(f"wrote {args.n} images ({m['split']} seeds {m['first_seed']}..{m['last_seed']}) to {args.out}: "
           f"{1e3 * m['render_s_per_image']:.0f} ms per image")
     return 0
@@ -99,8 +109,8 @@ def cmd_train(args) -> int:
         return "n/a" if m["accuracy"] is None else f"{100 * m['accuracy']:.2f} %"
 
     print(f"trained in {meta['train_seconds'] / 60:.1f} min; held-out tree accuracy {pct(v['all'])} "
-          f"(clean {pct(v['clean'])}, occluded {pct(v['occluded'])}, none {pct(v['none'])}); "
-          f"wrote {args.out or WEIGHTS}")
+          f"(task clean {pct(v['task_clean'])}, occluded {pct(v['task_occluded'])}, no task {pct(v['no_task'])}, "
+          f"synthetic {pct(v['synthetic'])}); min confidence {meta['min_confidence']}; wrote {args.out or WEIGHTS}")
     return 0
 
 
@@ -132,7 +142,7 @@ def perception_json(image_name: str, outcome, retriever, *, min_confidence: floa
 def cmd_perceive(args) -> int:
     from vlm.image import load_image
 
-    if not 0.0 <= args.min_confidence <= 1.0:
+    if args.min_confidence is not None and not 0.0 <= args.min_confidence <= 1.0:
         raise UserError(f"--min-confidence must be in [0, 1], got {args.min_confidence}")
     # Read every image first: a bad file fails before any model is loaded.
     images = [(name, load_image(name)) for name in args.images]
@@ -140,7 +150,13 @@ def cmd_perceive(args) -> int:
     from vlm.classify import make_classifier
 
     classifier = make_classifier(args.vlm, trust_remote_code=args.trust_remote_code, weights=args.weights)
+    if args.min_confidence is None:
+        calibrated = getattr(classifier.backend, "min_confidence", None)
+        args.min_confidence = MIN_CONFIDENCE if calibrated is None else calibrated
     retriever = default_retriever()
+    # The tree's leaves are the only labels it can emit: embed them (and their stage-2
+    # queries) once here, so each image pays only the searches (rag/retrieval.py, warm).
+    retriever.warm(classifier.tree.labels.values())
     for name, rgb in images:
         t0 = time.perf_counter()
         outcome = classifier.classify(rgb)

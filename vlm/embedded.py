@@ -44,7 +44,7 @@ TRAIN_HINT = ("train it with `python app.py dataset --n 6000 --seed 1000000 --ou
 # it once, at construction, and never toggles it per call.
 INFER_THREADS = 1
 
-ARCH = {"widths": [32, 48, 64], "q_dim": 384, "heads": 4, "key_dim": 32, "head_hidden": 96,
+ARCH = {"widths": [40, 80, 112], "q_dim": 384, "heads": 4, "key_dim": 32, "head_hidden": 96,
         "image_size": list(MODEL_SIZE)}
 
 
@@ -258,8 +258,17 @@ class EmbeddedBackend(BackendBase):
         self._torch = torch
         if torch.get_num_threads() != INFER_THREADS:
             torch.set_num_threads(INFER_THREADS)
-        # First call pays lazy kernel set-up; pay it here so measured latency is steady.
-        self.ask_many(np.zeros((self.image_size[1], self.image_size[0], 3), np.uint8), self.questions[:1])
+        # The first calls pay lazy kernel set-up (~100 ms); pay it here, with a camera-sized
+        # image and the whole question table, so the first real image is as fast as the rest.
+        for _ in range(2):
+            self.ask_many(np.zeros((480, 640, 3), np.uint8), self.questions)
+
+    @property
+    def min_confidence(self) -> float | None:
+        """The confidence threshold calibrated on the held-out split at training (None in
+        files from before it was stored)."""
+        v = self.meta.get("min_confidence")
+        return float(v) if isinstance(v, (int, float)) and 0.0 <= v <= 1.0 else None
 
     def _question_tensor(self, questions: Sequence[str]):
         missing = [q for q in questions if q not in self._q_cache]

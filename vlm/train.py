@@ -1,11 +1,16 @@
 """Training the embedded model (`app.py train`): seeded, deterministic, CPU.
 
 Every image is trained on every question of the tree at once (multi-label binary
-cross-entropy over the question table; the ground truth is the dataset's `answers`).
-Augmentation (seeded): a shift of up to 4 px (edge padding, one per batch), brightness
-x U(0.8, 1.2) and per-channel gain x U(0.93, 1.07) per image. No flips: left and right
-mean different hands. Adam, cosine learning rate, the epoch with the best held-out tree
-accuracy is kept. Writes the weights (safetensors) and the model card.
+cross-entropy over the question table; the ground truth is the dataset's `answers`, from
+what is visible). Augmentation (seeded): a shift of up to 4 px (edge padding, one per
+batch), brightness x U(0.8, 1.2) and per-channel gain x U(0.93, 1.07) per image. No
+flips: left and right mean different hands. Every batch also gets SYNTHETIC negatives
+(`synthetic_batch`: uniform colours, gradients, noise, colour patchworks; every answer
+"no"), so that images with no scene at all end in `unknown`. Adam, one-cycle learning
+rate, the epoch with the best held-out tree accuracy is kept. The confidence below which
+a label is not used (`min_confidence`, stored in the weights' metadata) is chosen on the
+held-out split: the threshold with the best held-out accuracy when an abstention counts
+as `unknown`. Writes the weights (safetensors) and the model card.
 """
 from __future__ import annotations
 
@@ -73,10 +78,76 @@ def augment(x, gen):
     return (out * gain).clamp(0, 1) - 0.5
 
 
+SYNTHETIC_PER_BATCH = 4
+SYNTHETIC_VAL = 200
+
+
+def synthetic_batch(k: int, gen, H: int = 120, W: int = 160):
+    """k images (k, 3, H, W) in [-0.5, 0.5] that show no scene: a uniform colour, a
+    gradient between two colours, coloured noise (fine or blurred) or a patchwork of
+    colour blocks (one kind per image, seeded by `gen`)."""
+    import torch
+    import torch.nn.functional as F
+
+    out = []
+    for _ in range(k):
+        kind = int(torch.randint(0, 4, (1,), generator=gen))
+        c0 = torch.rand(3, 1, 1, generator=gen)
+        if kind == 0:
+            x = c0.expand(3, H, W) + 0.02 * torch.randn(3, H, W, generator=gen)
+        elif kind == 1:
+            c1 = torch.rand(3, 1, 1, generator=gen)
+            a = float(torch.rand(1, generator=gen)) * 2 * np.pi
+            yy, xx = torch.meshgrid(torch.linspace(-1, 1, H), torch.linspace(-1, 1, W), indexing="ij")
+            t = ((np.cos(a) * xx + np.sin(a) * yy) * 0.5 + 0.5).clamp(0, 1)
+            x = c0 * (1 - t) + c1 * t
+        elif kind == 2:
+            sigma = 0.05 + 0.4 * float(torch.rand(1, generator=gen))
+            x = c0 + sigma * torch.randn(3, H, W, generator=gen)
+            if float(torch.rand(1, generator=gen)) < 0.5:
+                x = F.avg_pool2d(x[None], 5, stride=1, padding=2, count_include_pad=False)[0]
+        else:
+            gh, gw = (int(v) for v in torch.randint(2, 13, (2,), generator=gen))
+            x = F.interpolate(torch.rand(1, 3, gh, gw, generator=gen), size=(H, W), mode="nearest")[0]
+        out.append(x.clamp(0, 1) - 0.5)
+    return torch.stack(out)
+
+
 def tree_labels(tree, p_yes: np.ndarray) -> list[str]:
     """Leaf key per row of p_yes (N, Q)."""
     nodes = list(tree.nodes)
     return [tree.walk(p_yes=dict(zip(nodes, row)))[0] for row in p_yes]
+
+
+def tree_results(tree, p_yes: np.ndarray) -> list[tuple[str, float]]:
+    """(leaf, confidence) per row of p_yes (N, Q)."""
+    nodes = list(tree.nodes)
+    out = []
+    for row in p_yes:
+        leaf, _, conf = tree.walk(p_yes=dict(zip(nodes, row)))
+        out.append((leaf, conf))
+    return out
+
+
+def calibrate_confidence(tree, results: list[tuple[str, float]], truth: list[str]) -> dict:
+    """The confidence threshold with the best held-out accuracy when labels below it count
+    as `unknown` (ties: the lowest threshold). Returns the threshold and its accuracy."""
+    grid = np.round(np.arange(0.0, 0.96, 0.05), 2)
+    best = None
+    for t in grid:
+        acc = float(np.mean([(leaf if conf >= t else tree.unknown) == gt
+                             for (leaf, conf), gt in zip(results, truth)]))
+        if best is None or acc > best[1] + 1e-12:
+            best = (float(t), acc)
+    return {"min_confidence": best[0], "accuracy": best[1]}
+
+
+def predict_tensor(net, x, q, batch: int = 128) -> np.ndarray:
+    import torch
+
+    net.eval()
+    with torch.inference_mode():
+        return np.concatenate([torch.sigmoid(net(x[i:i + batch], q)).numpy() for i in range(0, len(x), batch)])
 
 
 def predict(net, images: np.ndarray, q, batch: int = 128) -> np.ndarray:
@@ -90,23 +161,33 @@ def predict(net, images: np.ndarray, q, batch: int = 128) -> np.ndarray:
     return np.concatenate(out)
 
 
-def evaluate(tree, p_yes: np.ndarray, records: list[dict]) -> dict:
-    """Tree accuracy (leaf = the scene's leaf) on all, clean, occluded and none images,
-    and per-question accuracy."""
-    leaves = tree_labels(tree, p_yes)
-    truth = [tree.leaf_for(r["scene"].split("/", 1)[-1]) for r in records]
-    ok = np.array([a == b for a, b in zip(leaves, truth)])
-    none = np.array([r["scene"] == "none" for r in records])
+def evaluate(tree, p_yes: np.ndarray, records: list[dict], p_synthetic: np.ndarray | None = None) -> dict:
+    """Tree accuracy (leaf = the leaf of what is visible) on all images and by subset:
+    task images (clean / occluded), images whose visible objects give no task (by the
+    family they were drawn as), the synthetic no-scene images; per-question accuracy; and
+    the calibrated confidence threshold."""
+    results = tree_results(tree, p_yes)
+    truth = [r["leaf"] for r in records]
+    ok = np.array([a == b for (a, _), b in zip(results, truth)])
+    task = np.array([r["leaf"] != tree.unknown for r in records])
     occluded = np.array([bool(r["occluder"]) and r["visible_fraction"] < 0.9 for r in records])
-    clean = ~none & ~occluded
 
-    def acc(mask):
-        return {"n": int(mask.sum()), "accuracy": float(ok[mask].mean()) if mask.any() else None}
+    def acc(mask, hits=ok):
+        return {"n": int(mask.sum()), "accuracy": float(hits[mask].mean()) if mask.any() else None}
 
+    out = {"all": acc(np.ones_like(ok)), "task_clean": acc(task & ~occluded), "task_occluded": acc(task & occluded),
+           "no_task": acc(~task)}
+    for fam in sorted({r.get("kind", "task") for r in records}):
+        out[f"no_task_{fam}"] = acc(~task & np.array([r.get("kind", "task") == fam for r in records]))
     answers = np.array([[r["answers"][k] for k in tree.nodes] for r in records], dtype=bool)
-    per_q = ((p_yes >= 0.5) == answers).mean(axis=0)
-    return {"all": acc(np.ones_like(ok)), "clean": acc(clean), "occluded": acc(occluded), "none": acc(none),
-            "per_question": {k: float(v) for k, v in zip(tree.nodes, per_q)}}
+    out["per_question"] = {k: float(v) for k, v in zip(tree.nodes, ((p_yes >= 0.5) == answers).mean(axis=0))}
+    if p_synthetic is not None:
+        syn = tree_results(tree, p_synthetic)
+        syn_ok = np.array([leaf == tree.unknown for leaf, _ in syn])
+        out["synthetic"] = acc(np.ones_like(syn_ok), syn_ok)
+        results, truth = results + syn, truth + [tree.unknown] * len(syn)
+    out["calibration"] = calibrate_confidence(tree, results, truth)
+    return out
 
 
 def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 64, lr: float = 2e-3,
@@ -132,6 +213,7 @@ def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 6
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=epochs * steps_per_epoch,
                                                 pct_start=0.15)
     gen = torch.Generator().manual_seed(seed)
+    val_synthetic = synthetic_batch(SYNTHETIC_VAL, torch.Generator().manual_seed(seed + 1_000_003))
     y_all = torch.from_numpy(tr["answers"])
     # Positives are rare (a question is "yes" for 1-2 of 10 scenes): weight them up.
     pos = y_all.mean(0).clamp(min=1e-3)
@@ -147,8 +229,8 @@ def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 6
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, unit="batch")
         for s in bar:
             idx = order[s * batch:(s + 1) * batch]
-            x = augment(to_tensor(tr["images"][idx]), gen)
-            y = y_all[idx]
+            x = torch.cat([augment(to_tensor(tr["images"][idx]), gen), synthetic_batch(SYNTHETIC_PER_BATCH, gen)])
+            y = torch.cat([y_all[idx], torch.zeros(SYNTHETIC_PER_BATCH, y_all.shape[1])])
             loss = loss_fn(net(x, q), y)
             opt.zero_grad()
             loss.backward()
@@ -157,11 +239,12 @@ def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 6
             total += float(loss) * len(idx)
             count += len(idx)
             bar.set_postfix(loss=f"{total / count:.4f}")
-        metrics = evaluate(tree, predict(net, va["images"], q), va["records"])
+        metrics = evaluate(tree, predict(net, va["images"], q), va["records"], predict_tensor(net, val_synthetic, q))
         history.append({"epoch": epoch + 1, "loss": total / count, "val_accuracy": metrics["all"]["accuracy"]})
-        log.info("epoch %d: loss %.4f, val tree accuracy %.4f (clean %.4f, occluded %s, none %s)",
-                 epoch + 1, total / count, metrics["all"]["accuracy"], metrics["clean"]["accuracy"],
-                 metrics["occluded"]["accuracy"], metrics["none"]["accuracy"])
+        log.info("epoch %d: loss %.4f, val tree accuracy %.4f (task clean %s, occluded %s, no task %s, "
+                 "synthetic %s)", epoch + 1, total / count, metrics["all"]["accuracy"],
+                 metrics["task_clean"]["accuracy"], metrics["task_occluded"]["accuracy"],
+                 metrics["no_task"]["accuracy"], metrics["synthetic"]["accuracy"])
         if best is None or metrics["all"]["accuracy"] >= best[0]:
             best = (metrics["all"]["accuracy"], epoch + 1, {k: v.detach().clone() for k, v in net.state_dict().items()},
                     metrics)
@@ -175,6 +258,7 @@ def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 6
         "val_seeds": seed_runs(seeds_va), "n_val": len(seeds_va),
         "epochs": epochs, "best_epoch": best[1], "batch": batch, "lr": lr, "seed": seed,
         "train_seconds": round(train_s, 1), "threads": threads, "val": best[3],
+        "min_confidence": best[3]["calibration"]["min_confidence"],
         "torch": torch.__version__, "cpu": platform.processor() or platform.machine(),
     }
     save_weights(Path(out), net, tree.questions, q_np, meta)
@@ -205,7 +289,8 @@ def write_card(path: Path, meta: dict, tr: dict, va: dict) -> None:
         return ", ".join(f"{a} .. {b}" for a, b in runs)
 
     def recreate(runs, name):
-        return "\n".join(f"    python app.py dataset --n {b - a + 1} --seed {a} --out data/vlm/{name}{i}"
+        return "\n".join(f"    python app.py dataset --n {b - a + 1} --seed {a} --render-scale 0.5 "
+                         f"--out data/vlm/{name}{i}"
                          for i, (a, b) in enumerate(runs))
 
     def pct(m):
@@ -213,6 +298,8 @@ def write_card(path: Path, meta: dict, tr: dict, va: dict) -> None:
 
     per_q = "\n".join(f"| `{k}` | {100 * a:.2f} % |" for k, a in v["per_question"].items())
     hist = ", ".join(f"{h['epoch']}: {100 * h['val_accuracy']:.1f} %" for h in meta["history"])
+    fams = "\n".join(f"| no task in view, drawn as `{k[len('no_task_'):]}` | {pct(m)} |"
+                     for k, m in v.items() if k.startswith("no_task_") and m["n"])
     text = f"""# Model card: g1_embedded (G1 tabletop yes/no VLM)
 
 **File**: `models/vlm/g1_embedded.safetensors` ({meta['file_bytes'] / 1e6:.2f} MB, safetensors,
@@ -223,39 +310,58 @@ image. A small CNN (4 x 4 patch stem, two stride-2 stages, 32-48-64 channels, Ba
 encodes the 160 x 120 image into 8 x 10 cells; the question is embedded with all-MiniLM-L6-v2
 (384-d, precomputed for the tree's questions and stored in the file as `question_embeddings`);
 the question drives 4 attention heads over the cells (keys include the cell's x, y position)
-and a channel gate; an MLP on the pooled features and the question gives the logit of "yes". The tree walk turns the answers into one of the nine task
-labels or `unknown` (label "", confidence 0).
+and a channel gate; an MLP on the pooled features and the question gives the logit of "yes".
+The tree walk turns the answers into one of the nine task labels or `unknown` (label "",
+confidence 0). A label whose confidence (product of the answer probabilities on the path)
+is below **{meta['min_confidence']}** is not used (the threshold with the best held-out
+accuracy, chosen on the validation split; stored in the file's metadata as `min_confidence`).
 
-**Training data**: rendered by this repository (`app.py dataset`, fast scene-only renderer
-`vlm/g1/render.py`, identical pixels to the station's head camera for the same instance and light):
-the nine scenes of `scenarios/g1/` and `none` (empty table or only distractors), one image per
-seed, scene = seed mod 10; viewpoint, object placement and arm pose from the scenarios'
-randomization ranges x 1.5; 5 light presets; 0-3 distractor objects; 30 % of the task images with
-an occluder stood in front of one task object, placed to hide 15-75 % of its pixels (measured
-with label images; the visible fraction is in labels.jsonl).
+**What the questions mean**: each question is about objects in view (`yes_if` in the tree:
+"is there a ripe tomato?", "is the right hand holding a tool?"), and its true answer in
+the data is computed from the renderer's label image: an object with at least 400 pixels
+(of 640 x 480) is visible; objects between 60 and 400 pixels are removed from the sample so no
+sliver decides a label. The context of a task (the basket, the mat, the plates, a spill
+beside the cup) is not part of any answer.
+
+**Training data**: rendered by this repository (`app.py dataset`, scene-only renderer
+`vlm/g1/render.py`, at 320 x 240, half the station camera's size, for speed; the model input
+is 160 x 120 either way), composed by `vlm/g1/compose.py` (recipe `in_distribution`): one image per seed;
+9 of 10 seeds a task scene, with its required objects (nominal place or moved anywhere on the
+visible table), each context item kept with p 0.6 (some moved), 0-2 context items of other
+scenes, p 0.3 another task's object (the tree's order then decides the label), every object
+in one of 6 training variants (size, proportion, shade) or its nominal look, 0-3 clutter
+objects (primitives and 47 textured pybullet_data meshes), p 0.3 an occluder hiding 25-85 %
+of a required object; 1 of 10 seeds a negative (an empty table with clutter, a scene's context
+without its task objects, or the head turned away from the table). Viewpoint, placement and
+arm pose from the scenarios' ranges x 1.5; 5 light presets; a wood-textured table. Each batch
+also holds {SYNTHETIC_PER_BATCH} synthetic no-scene images (uniform colours, gradients, noise,
+colour patchworks; every answer "no").
 
 | split | seeds | images |
 | --- | --- | --- |
 | train | {ranges(meta['train_seeds'])} | {meta['n_train']} |
-| validation (held out) | {ranges(meta['val_seeds'])} | {meta['n_val']} |
+| validation (held out) | {ranges(meta['val_seeds'])} | {meta['n_val']} (+ {SYNTHETIC_VAL} synthetic) |
 | test (benchmark only, never trained on) | 3000000 .. 3999999 | see `benchmarks/perception.py` |
 
 Directories: {', '.join(f'`{d}`' for d in tr['dirs'])} (train), {', '.join(f'`{d}`' for d in va['dirs'])} (val).
 
-**Training**: {meta['epochs']} epochs, batch {meta['batch']}, Adam, one-cycle LR max {meta['lr']}, seed
-{meta['seed']}, deterministic torch algorithms, {meta['threads']} CPU threads ({meta['cpu']}, torch
-{meta['torch']}); **{meta['train_seconds'] / 60:.1f} min** of training (rendering the data not
-included). Best epoch by held-out tree accuracy: {meta['best_epoch']}.
+**Training**: {meta['epochs']} epochs, batch {meta['batch']} (+ {SYNTHETIC_PER_BATCH} synthetic), Adam,
+one-cycle LR max {meta['lr']}, seed {meta['seed']}, deterministic torch algorithms, {meta['threads']} CPU
+threads ({meta['cpu']}, torch {meta['torch']}); **{meta['train_seconds'] / 60:.1f} min** of training
+(rendering the data not included). Best epoch by held-out tree accuracy: {meta['best_epoch']}.
 Validation accuracy per epoch: {hist}.
 
-**Held-out accuracy** (validation seeds, tree leaf = the scene's leaf):
+**Held-out accuracy** (validation seeds; truth = the tree's leaf over the visible objects):
 
 | subset | accuracy |
 | --- | --- |
 | all | {pct(v['all'])} |
-| clean (no occluder) | {pct(v['clean'])} |
-| partially occluded | {pct(v['occluded'])} |
-| none (no known task: must end in `unknown`) | {pct(v['none'])} |
+| task in view, no occluder | {pct(v['task_clean'])} |
+| task in view, partially occluded | {pct(v['task_occluded'])} |
+| no task in view (must end in `unknown`) | {pct(v['no_task'])} |
+{fams}
+| synthetic no-scene images | {pct(v['synthetic'])} |
+| with the calibrated threshold {meta['min_confidence']} (abstaining counts as `unknown`) | {100 * v['calibration']['accuracy']:.2f} % |
 
 Per question (answer right, every image):
 
@@ -263,13 +369,18 @@ Per question (answer right, every image):
 | --- | --- |
 {per_q}
 
-The strict benchmark (task AND impedance entry AND gripper entry right, through retrieval) on
-unseen test seeds is `benchmarks/perception.py`.
+**Benchmark**: `benchmarks/perception.py` (test seeds, 640 x 480 renders like the station's,
+suites built to break the model: context removed / swapped / alone, unseen textured
+distractors, unseen variants, blank, noise, another robot's images); the figures are in the
+README.
 
-**Limits**: trained only on this repository's rendered scenes (nine tasks, Drake's VTK renderer);
-it is not a general VLM and says nothing useful about real photographs or other scenes. Objects
-it has never seen are meant to end in `unknown`, but only the distractor shapes in
-`vlm/g1/render.py` were seen as negatives.
+**Limits**: trained only on this repository's rendered scenes (nine tasks, Drake's VTK renderer,
+one table, one room); it is not a general VLM and says nothing useful about real photographs.
+It knows the fifteen object kinds of `models/objects/` in the sizes and shades its variants
+span; an object of a task kind in a very different shape or colour (a yellow tomato, a
+square plate) is outside what it has seen. Objects it has never seen are meant to end in
+`unknown`; the benchmark's unseen-distractor suites measure how often they do. Several task
+objects in view are resolved by the tree's order, not by what the user wants.
 
 Re-create (the same seeds give the same images; training is seeded and uses torch's
 deterministic algorithms, but bit-identical weights across machines were not checked):

@@ -37,7 +37,13 @@ class Node:
     question: str
     yes: str
     no: str
-    yes_for: tuple[str, ...]
+    # Ground truth: "any" or "all" of these object kinds visible (see g1.yaml's header).
+    mode: str
+    kinds: tuple[str, ...]
+
+    def truth(self, visible) -> bool:
+        hits = [k in visible for k in self.kinds]
+        return any(hits) if self.mode == "any" else all(hits)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -82,8 +88,14 @@ class QuestionTree:
             for f in ("question", "if_yes", "if_no"):
                 if not isinstance(n.get(f), str) or not n.get(f):
                     raise UserError(f"{path}: nodes.{key}.{f}: required text")
+            cond = n.get("yes_if")
+            if (not isinstance(cond, dict) or len(cond) != 1 or next(iter(cond)) not in ("any", "all")
+                    or not isinstance(next(iter(cond.values())), list) or not next(iter(cond.values()))
+                    or not all(isinstance(k, str) and k for k in next(iter(cond.values())))):
+                raise UserError(f"{path}: nodes.{key}.yes_if: expected {{any: [KIND, ...]}} or {{all: [KIND, ...]}}")
+            (mode, kinds), = cond.items()
             nodes[key] = Node(key=key, question=" ".join(n["question"].split()), yes=n["if_yes"], no=n["if_no"],
-                              yes_for=tuple(n.get("yes_for") or ()))
+                              mode=mode, kinds=tuple(kinds))
         return cls(root=raw["root"], unknown=raw["unknown"], labels=dict(raw["labels"]), nodes=nodes,
                    source=str(path))
 
@@ -97,9 +109,6 @@ class QuestionTree:
                 target = getattr(n, f)
                 if target not in self.nodes and target not in leaves:
                     raise UserError(f"{where}: nodes.{n.key}.if_{f}: {target!r} is neither a node nor a leaf")
-            bad = set(n.yes_for) - set(self.labels)
-            if bad:
-                raise UserError(f"{where}: nodes.{n.key}.yes_for: unknown scenes {sorted(bad)}")
         # Every node reachable, no cycles, every label reachable.
         seen, stack, reached = set(), [(self.root, ())], set()
         while stack:
@@ -124,26 +133,29 @@ class QuestionTree:
         """Every question, in node order (the order of the model's question table)."""
         return [n.question for n in self.nodes.values()]
 
-    def answers_for(self, scene: str) -> list[bool]:
-        """Ground-truth answer to every question for a scene key (or "none")."""
-        return [scene in n.yes_for for n in self.nodes.values()]
+    @property
+    def kinds(self) -> set[str]:
+        """Every object kind the questions are about."""
+        return {k for n in self.nodes.values() for k in n.kinds}
 
+    def answers_for(self, visible) -> list[bool]:
+        """Ground-truth answer to every question (node order) for the set of visible kinds."""
+        visible = set(visible)
+        return [n.truth(visible) for n in self.nodes.values()]
 
-    def leaf_for(self, scene: str) -> str:
-        """The leaf the ground-truth answers lead to (checks the tree against yes_for)."""
-        answers = dict(zip(self.nodes, self.answers_for(scene)))
-        key = self.root
-        while key in self.nodes:
-            key = self.nodes[key].yes if answers[key] else self.nodes[key].no
-        return key
-
-    def path_for(self, scene: str) -> list[str]:
-        answers = dict(zip(self.nodes, self.answers_for(scene)))
+    def path_for(self, visible) -> list[str]:
+        """The nodes the ground-truth answers visit, root first."""
+        answers = dict(zip(self.nodes, self.answers_for(visible)))
         key, out = self.root, []
         while key in self.nodes:
             out.append(key)
             key = self.nodes[key].yes if answers[key] else self.nodes[key].no
         return out
+
+    def leaf_for(self, visible) -> str:
+        """The leaf the ground-truth answers lead to for the set of visible kinds."""
+        n = self.nodes[self.path_for(visible)[-1]]
+        return n.yes if n.truth(set(visible)) else n.no
 
     # ------------------------------------------------------------------ the walk
 

@@ -35,9 +35,15 @@ from pydrake.geometry import (
     ClippingRange,
     ColorRenderCamera,
     Cylinder,
+    Ellipsoid,
+    GeometryInstance,
+    IllustrationProperties,
     MakeRenderEngineVtk,
+    Mesh,
+    PerceptionProperties,
     RenderCameraCore,
     RenderEngineVtkParams,
+    Rgba,
     Sphere,
 )
 from pydrake.math import RigidTransform, RollPitchYaw
@@ -45,8 +51,10 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.sensors import CameraInfo
 
 from common.types import ARMS
+from models.assets import add_asset_packages
 from models.g1.config import G1StationConfig, load_station_config
 from models.g1.robot import add_g1, robot_positions
 from models.g1.scene import (
@@ -78,17 +86,20 @@ class Prop:
     """A primitive body that is not part of any task (distractor or occluder)."""
 
     name: str
-    shape: str          # "box" | "cylinder" | "sphere"
-    size: tuple         # box: (x, y, z); cylinder: (radius, length); sphere: (radius,)
-    rgba: tuple
+    shape: str          # "box" | "cylinder" | "sphere" | "mesh"
+    size: tuple         # box: (x, y, z); cylinder: (radius, length); sphere: (radius,); mesh: (scale,)
+    rgba: tuple = (1, 1, 1, 1)
     # Height of the body origin above the table when standing on it [m].
     rest_z: float = 0.0
+    mesh: str = ""      # OBJ path (shape "mesh"; its own material and texture)
 
     def make_shape(self):
         if self.shape == "box":
             return Box(*self.size)
         if self.shape == "cylinder":
             return Cylinder(*self.size)
+        if self.shape == "mesh":
+            return Mesh(self.mesh, float(self.size[0]))
         return Sphere(*self.size)
 
 
@@ -120,15 +131,40 @@ class Placement:
 
 
 @dataclass(frozen=True, kw_only=True)
-class SceneSample:
-    """Everything one rendered image depends on (drawn by vlm.g1.dataset.sample_scene)."""
+class Item:
+    """One task or context object of a sample: its kind (models/objects/KIND.sdf), which
+    variant (vlm/g1/variants.py; 0 = as the SDF draws it) and which copy of that body, its
+    pose in world and the hand holding it ("" on the table)."""
 
-    # "g1/NAME" or "none" (robot, table and at most distractors).
+    kind: str
+    X_WO: RigidTransform
+    variant: int = 0
+    copy: int = 0
+    held: str = ""
+
+    @property
+    def key(self) -> tuple[str, int, int]:
+        return (self.kind, self.variant, self.copy)
+
+    @property
+    def visible_kind(self) -> str:
+        """The name the question tree uses (vlm/questions/g1.yaml: right_hand:fork, tomato)."""
+        return f"{self.held}:{self.kind}" if self.held else self.kind
+
+
+@dataclass(frozen=True, kw_only=True)
+class SceneSample:
+    """Everything one rendered image depends on (drawn by vlm.g1.compose)."""
+
+    # The family it was drawn as: "g1/NAME", "none", "context_only", ... (bookkeeping only;
+    # the ground truth comes from what is visible, vlm.g1.compose.ground_truth).
     scene: str
     seed: int
     instance: Instance
     # Index into LIGHT_PRESETS.
     light: int
+    # None: the instance's own scenario objects, variant 0 (what the station shows).
+    items: tuple[Item, ...] | None = None
     distractors: tuple[Placement, ...] = ()
     occluder: Placement | None = None
     # Object the occluder was aimed at ("" without occluder).
@@ -136,39 +172,116 @@ class SceneSample:
     extra: dict = field(default_factory=dict, compare=False)
 
 
-class SceneRenderer:
-    """All nine scenes in one plant; renders a SceneSample in ~tens of milliseconds."""
+def mesh_props(assets) -> tuple[Prop, ...]:
+    """Distractor props from models.assets meshes (origin at the bottom centre)."""
+    return tuple(Prop(name=f"mesh_{a.name}", shape="mesh", size=(float(a.scale),), mesh=str(a.path))
+                 for a in assets)
 
-    def __init__(self, *, cfg: G1StationConfig | None = None, light_presets=LIGHT_PRESETS):
+
+def kind_of(model: str) -> str:
+    return Path(model).stem
+
+
+def _scaled_shape(shape, s_G):
+    """The shape scaled by s_G along its own axes (Sphere becomes an Ellipsoid)."""
+    sx, sy, sz = (float(x) for x in s_G)
+    if isinstance(shape, Box):
+        return Box(shape.width() * sx, shape.depth() * sy, shape.height() * sz)
+    if isinstance(shape, Sphere):
+        r = shape.radius()
+        return Ellipsoid(r * sx, r * sy, r * sz)
+    if isinstance(shape, Ellipsoid):
+        return Ellipsoid(shape.a() * sx, shape.b() * sy, shape.c() * sz)
+    if isinstance(shape, Cylinder):
+        return Cylinder(shape.radius() * 0.5 * (sx + sy), shape.length() * sz)
+    if isinstance(shape, Mesh):
+        return Mesh(shape.source().path(), float(np.cbrt(sx * sy * sz)) * shape.scale())
+    raise TypeError(f"no variant rule for {type(shape).__name__}")
+
+
+class SceneRenderer:
+    """Every object kind of every scene (in variants) in one plant; renders a SceneSample in
+    ~tens of milliseconds."""
+
+    def __init__(self, *, cfg: G1StationConfig | None = None, light_presets=LIGHT_PRESETS,
+                 prop_sets: dict[str, tuple[Prop, ...]] | None = None, image_scale: float = 1.0):
+        """`prop_sets`: more named sets of distractor props besides "clutter" (DISTRACTORS),
+        e.g. {"train_meshes": mesh_props(train_distractors())}; vlm.g1.compose's recipes
+        name the sets they draw from. `image_scale` < 1 renders colour images smaller than
+        the station's camera, same field of view (0.5: 320 x 240, ~2x faster; the model
+        input is 160 x 120 either way)."""
+        from vlm.g1 import variants as V
+
         self.cfg = cfg or load_station_config()
         self.light_presets = tuple(light_presets)
+        self.prop_sets = {"clutter": DISTRACTORS, **(prop_sets or {})}
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0), builder)
         self.g1 = add_g1(plant, self.cfg, actuators=False)
         parser = Parser(plant)
         parser.SetAutoRenaming(True)
+        add_asset_packages(parser)
         self.X_WT = RigidTransform(self.cfg.table_xyz)
         table = parser.AddModels(str(OBJECTS / "table.sdf"))[0]
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table", table), self.X_WT)
         floor = parser.AddModels(str(OBJECTS / "floor.sdf"))[0]
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("floor", floor))
 
-        # (scene, object name) -> body; every object is a free body here (fixtures too),
-        # so that one plant can show any scene.
+        # Kinds, their models and how many copies a scene needs (two plates).
         self.scenarios = {name: load_scenario(name) for name in list_scenarios()}
-        self.bodies: dict[tuple[str, str], object] = {}
-        for scene, scenario in self.scenarios.items():
+        self.models: dict[str, str] = {}
+        copies: dict[str, int] = {}
+        for scenario in self.scenarios.values():
+            count: dict[str, int] = {}
             for o in scenario.objects:
-                mi = parser.AddModels(str(OBJECTS / o.model))[0]
-                plant.RenameModelInstance(mi, f"{scene.replace('/', '_')}__{o.name}")
-                self.bodies[(scene, o.name)] = plant.GetBodyByName(Path(o.model).stem, mi)
+                k = kind_of(o.model)
+                self.models.setdefault(k, o.model)
+                count[k] = count.get(k, 0) + 1
+            for k, c in count.items():
+                copies[k] = max(copies.get(k, 0), c)
+        self.kinds = sorted(self.models)
+        inspector = scene_graph.model_inspector()
+        # (kind, variant, copy) -> body; every object is a free body here (fixtures too),
+        # so that one plant can show any scene.
+        self.bodies: dict[tuple[str, int, int], object] = {}
+        self.footprint: dict[str, float] = {}
+        for ki, k in enumerate(self.kinds):
+            for c in range(copies[k]):
+                mi = parser.AddModels(str(OBJECTS / self.models[k]))[0]
+                plant.RenameModelInstance(mi, f"{k}__v0c{c}")
+                self.bodies[(k, 0, c)] = plant.GetBodyByName(k, mi)
+            nominal = self.bodies[(k, 0, 0)]
+            geoms = [(inspector.GetShape(g), inspector.GetPoseInFrame(g), inspector.GetPerceptionProperties(g))
+                     for g in inspector.GetGeometries(plant.GetBodyFrameIdOrThrow(nominal.index()))
+                     if inspector.GetPerceptionProperties(g) is not None]
+            self.footprint[k] = max(_radius_xy(shape, X) for shape, X, _ in geoms)
+            for v in V.ALL[1:]:
+                var = V.variant(ki, v)
+                for c in range(copies[k]):
+                    mi = plant.AddModelInstance(f"{k}__v{v}c{c}")
+                    body = plant.AddRigidBody(k, mi, nominal.default_spatial_inertia())
+                    for j, (shape, X_BG, props) in enumerate(geoms):
+                        s_G = np.abs(X_BG.rotation().matrix().T) @ np.asarray(var.scale)
+                        X = RigidTransform(X_BG.rotation(), X_BG.translation() * np.asarray(var.scale))
+                        g = GeometryInstance(X, _scaled_shape(shape, s_G), f"{k}_v{v}_{j}")
+                        illustration, perception = _recoloured(props, var)
+                        g.set_illustration_properties(illustration)
+                        g.set_perception_properties(perception)
+                        plant.RegisterVisualGeometry(body, g)
+                    self.bodies[(k, v, c)] = body
         self.props = {}
         inertia = SpatialInertia(mass=0.1, p_PScm_E=np.zeros(3), G_SP_E=UnitInertia.SolidSphere(0.05))
-        for prop in DISTRACTORS + OCCLUDERS:
+        for prop in OCCLUDERS + tuple(p for ps in self.prop_sets.values() for p in ps):
             mi = plant.AddModelInstance(f"prop__{prop.name}")
             body = plant.AddRigidBody(prop.name, mi, inertia)
-            plant.RegisterVisualGeometry(body, RigidTransform(), prop.make_shape(), prop.name,
-                                         np.asarray(prop.rgba, dtype=float))
+            if prop.shape == "mesh":  # the mesh's own material and texture
+                g = GeometryInstance(RigidTransform(), prop.make_shape(), prop.name)
+                g.set_illustration_properties(IllustrationProperties())
+                g.set_perception_properties(PerceptionProperties())
+                plant.RegisterVisualGeometry(body, g)
+            else:
+                plant.RegisterVisualGeometry(body, RigidTransform(), prop.make_shape(), prop.name,
+                                             np.asarray(prop.rgba, dtype=float))
             self.props[prop.name] = (prop, body)
         plant.Finalize()
 
@@ -180,14 +293,25 @@ class SceneRenderer:
         self.context = self.diagram.CreateDefaultContext()
         self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
         self.sg_context = scene_graph.GetMyContextFromRoot(self.context)
-        self.info = camera_info(self.cfg.camera)
+        full = camera_info(self.cfg.camera)
+        self.info = full if image_scale == 1.0 else CameraInfo(
+            int(round(full.width() * image_scale)), int(round(full.height() * image_scale)), full.fov_y())
         c = self.cfg.camera
         self.clipping = ClippingRange(c.clipping_near, c.clipping_far)
         self.cameras = [ColorRenderCamera(RenderCameraCore(self.renderer_name(i), self.info, self.clipping,
                                                            RigidTransform()), False)
                         for i in range(len(self.light_presets))]
+        # Label images for pixel counts at half the resolution (4x cheaper; counts are
+        # scaled back to full-resolution pixels).
+        self.label_scale = 2
+        self.label_info = CameraInfo(full.width() // 2, full.height() // 2, full.fov_y())
+        self.label_camera = ColorRenderCamera(RenderCameraCore(self.renderer_name(0), self.label_info,
+                                                               self.clipping, RigidTransform()), False)
         self.d435 = plant.GetBodyByName("d435_link", self.g1)
         self._exact_count = 0
+        self._posed: set = set(self.bodies.values()) | {b for _, b in self.props.values()}
+        self._park_spot = {b: RigidTransform([0.0, 3.0 * k, PARK_Z]) for k, b in
+                           enumerate(list(self.bodies.values()) + [b for _, b in self.props.values()])}
         self._park_all()
 
     @staticmethod
@@ -197,36 +321,57 @@ class SceneRenderer:
     # ------------------------------------------------------------------ posing
 
     def _park_all(self) -> None:
-        for k, body in enumerate(list(self.bodies.values()) + [b for _, b in self.props.values()]):
-            self.plant.SetFreeBodyPose(self.plant_context, body, RigidTransform([0.0, 3.0 * k, PARK_Z]))
+        for body in self._posed:
+            self.plant.SetFreeBodyPose(self.plant_context, body, self._park_spot[body])
+        self._posed = set()
+
+    def _place(self, body, X_WB: RigidTransform) -> None:
+        self.plant.SetFreeBodyPose(self.plant_context, body, X_WB)
+        self._posed.add(body)
+
+    def hand_poses(self) -> dict[str, RigidTransform]:
+        return {f"{side}_hand": self.plant.GetFrameByName(f"{side}_hand", self.g1).CalcPoseInWorld(
+            self.plant_context) for side in ARMS}
 
     def object_poses(self, instance: Instance) -> dict[str, RigidTransform]:
         """World poses of the instance's objects, by the station's rule
         (build_g1_station): offsets added to the nominal placement in the frame named by
-        `relative_to`; hand frames at the instance's initial posture."""
-        scenario = instance.scenario
-        hands = {f"{side}_hand": self.plant.GetFrameByName(f"{side}_hand", self.g1).CalcPoseInWorld(
-            self.plant_context) for side in ARMS}
+        `relative_to`; hand frames at the instance's initial posture (pose the robot first)."""
+        hands = self.hand_poses()
         out = {}
-        for o in scenario.objects:
+        for o in instance.scenario.objects:
             dxyz, drpy = instance.object_offsets[o.name]
             X_FO = RigidTransform(RollPitchYaw(np.add(o.rpy, drpy)), np.add(o.xyz, dxyz))
             X_WF = resolve_frame_pose(o.relative_to, table=self.X_WT, objects={}, hands=hands)
             out[o.name] = X_WF.multiply(X_FO)
         return out
 
-    def pose(self, sample: SceneSample) -> dict[str, RigidTransform]:
-        """Puts the context in the sample's state; returns the task objects' poses."""
+    def instance_items(self, instance: Instance) -> tuple[Item, ...]:
+        """The instance's own objects as items (variant 0): the station's scene."""
+        self.plant.SetPositions(self.plant_context, self.g1,
+                                robot_positions(self.plant, self.g1, instance.initial_posture))
+        poses = self.object_poses(instance)
+        items, used = [], {}
+        for o in instance.scenario.objects:
+            k = kind_of(o.model)
+            c = used.get(k, 0)
+            used[k] = c + 1
+            held = o.relative_to if o.relative_to in ("left_hand", "right_hand") else ""
+            items.append(Item(kind=k, X_WO=poses[o.name], copy=c, held=held))
+        return tuple(items)
+
+    def pose(self, sample: SceneSample) -> tuple[Item, ...]:
+        """Puts the context in the sample's state; returns the items posed."""
         self._park_all()
         instance = sample.instance
         self.plant.SetPositions(self.plant_context, self.g1,
                                 robot_positions(self.plant, self.g1, instance.initial_posture))
-        poses = self.object_poses(instance) if sample.scene != "none" else {}
-        for name, X in poses.items():
-            self.plant.SetFreeBodyPose(self.plant_context, self.bodies[(sample.scene, name)], X)
+        items = sample.items if sample.items is not None else self.instance_items(instance)
+        for it in items:
+            self._place(self.bodies[it.key], it.X_WO)
         for p in sample.distractors + ((sample.occluder,) if sample.occluder else ()):
-            self.plant.SetFreeBodyPose(self.plant_context, self.props[p.prop][1], p.X_WP)
-        return poses
+            self._place(self.props[p.prop][1], p.X_WP)
+        return items
 
     def X_WC(self, instance: Instance) -> RigidTransform:
         """The head camera's optical frame in world for the current posture."""
@@ -259,6 +404,17 @@ class SceneRenderer:
         """The render label Drake's plant gives a body's geometries (its body index)."""
         return int(body.index())
 
+    def pixel_counts(self, sample: SceneSample, items) -> list[int]:
+        """Pixels of each item in the current pose's label image, in full-resolution pixels
+        (counted on a half-resolution label image, x 4)."""
+        query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
+        image = query.RenderLabelImage(self.label_camera, self.scene_graph.world_frame_id(),
+                                       self.X_WC(sample.instance))
+        values, counts = np.unique(image.data[:, :, 0], return_counts=True)
+        table = dict(zip(values.tolist(), counts.tolist()))
+        k = self.label_scale ** 2
+        return [k * int(table.get(self.body_label(self.bodies[it.key]), 0)) for it in items]
+
     def _exact_camera(self, instance: Instance) -> ColorRenderCamera:
         # A renderer with this instance's own light, added to the context (slow: VTK loads
         # every mesh again); for checking consistency with the station, not for datasets.
@@ -270,3 +426,32 @@ class SceneRenderer:
                 lights=make_lights(instance.light_intensity, instance.light_direction),
                 default_clear_color=clear_color(self.cfg.camera))))
         return ColorRenderCamera(RenderCameraCore(name, self.info, self.clipping, RigidTransform()), False)
+
+
+def _radius_xy(shape, X_BG) -> float:
+    """Horizontal reach of one geometry from the body origin [m] (for spacing objects)."""
+    if isinstance(shape, Box):
+        half = np.abs(X_BG.rotation().matrix()) @ (0.5 * np.array([shape.width(), shape.depth(), shape.height()]))
+        r = float(np.hypot(half[0], half[1]))
+    elif isinstance(shape, Sphere):
+        r = shape.radius()
+    elif isinstance(shape, Ellipsoid):
+        r = max(shape.a(), shape.b(), shape.c())
+    elif isinstance(shape, Cylinder):
+        r = max(shape.radius(), 0.5 * shape.length())
+    else:
+        r = 0.05
+    return r + float(np.hypot(*X_BG.translation()[:2]))
+
+
+def _recoloured(props, var) -> tuple[IllustrationProperties, PerceptionProperties]:
+    """Illustration and perception properties of a variant: the diffuse colour changed by
+    the variant, a texture kept (the plant adds the body's render label)."""
+    out = (IllustrationProperties(), PerceptionProperties())
+    for p in out:
+        if props.HasProperty("phong", "diffuse"):
+            c = props.GetProperty("phong", "diffuse")
+            p.AddProperty("phong", "diffuse", Rgba(*var.colour((c.r(), c.g(), c.b(), c.a()))))
+        if props.HasProperty("phong", "diffuse_map"):
+            p.AddProperty("phong", "diffuse_map", props.GetProperty("phong", "diffuse_map"))
+    return out

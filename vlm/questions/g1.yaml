@@ -10,9 +10,14 @@
 # Confidence of a result = the product of the probabilities of the answers taken along
 # the path (the probability of the whole path under the model's answers).
 #
-# `yes_for` lists the scenes (scenarios/g1/NAME.yaml) whose image answers the question
-# "yes"; every other scene and `none` (a table with no known task) answer "no". These are
-# the ground-truth answers of the training data and the evaluation, never an input to
+# `yes_if` says when the true answer is "yes", from the objects in the image: `any` (at least
+# one of the kinds is visible) or `all` (every kind is visible). A kind is an object model's
+# name (models/objects/KIND.sdf); `right_hand:KIND` is that object held in the right hand.
+# Visible = enough pixels of it in the renderer's label image (vlm/g1/compose.py), so the
+# ground truth follows what the camera sees, not the scene's name: the basket alone is not
+# pick_tomato, a tomato without its basket still is. When several task objects are in view,
+# the tree's order decides (e.g. the tomato is asked about before the wooden block). These
+# answers are the ground truth of the training data and the evaluation, never an input to
 # the classifier.
 
 root: q_task
@@ -32,67 +37,67 @@ labels:
 nodes:
   q_task:
     question: Is there an object to manipulate or a surface to work on, on the table or in a hand?
-    yes_for: [follow_surface, apply_pressure, dual_placement, tool_interaction, grasp_lift, wipe_table,
-              lift_paper_cup, pick_tomato, lift_plush_toy]
+    yes_if: {any: [wavy_board, massage_ball, egg, sauce_bottle, "right_hand:fork", "right_hand:sponge",
+                   wooden_block, paper_cup, plush_toy, tomato]}
     if_yes: q_tool
     if_no: unknown
   q_tool:
     question: Is the right hand holding a tool?
-    yes_for: [tool_interaction, wipe_table]
+    yes_if: {any: ["right_hand:fork", "right_hand:sponge"]}
     if_yes: q_fork
     if_no: q_two
   q_fork:
     question: Is the tool a fork, above a piece of food?
-    yes_for: [tool_interaction]
+    yes_if: {all: ["right_hand:fork", cheese_block]}
     if_yes: tool_interaction
     if_no: q_sponge
   q_sponge:
     question: Is the tool a sponge, above a spill on the table?
-    yes_for: [wipe_table]
+    yes_if: {all: ["right_hand:sponge", spill]}
     if_yes: wipe_table
     if_no: unknown
   q_two:
-    question: Are there two objects to place, an egg and a sauce bottle, with two plates?
-    yes_for: [dual_placement]
+    question: Are there both an egg and a sauce bottle to place?
+    yes_if: {all: [egg, sauce_bottle]}
     if_yes: dual_placement
     if_no: q_surface
   q_surface:
-    question: Is there a surface to work on, a bumpy board or an exercise mat?
-    yes_for: [follow_surface, apply_pressure]
+    question: Is there a bumpy board to follow or a massage ball to press?
+    yes_if: {any: [wavy_board, massage_ball]}
     if_yes: q_board
     if_no: q_left
   q_board:
-    question: Is there a bumpy green board to follow?
-    yes_for: [follow_surface]
+    question: Is there a bumpy green board?
+    yes_if: {any: [wavy_board]}
     if_yes: follow_surface
     if_no: q_ball
   q_ball:
-    question: Is there a massage ball on an exercise mat?
-    yes_for: [apply_pressure]
+    question: Is there a massage ball?
+    yes_if: {any: [massage_ball]}
     if_yes: apply_pressure
     if_no: unknown
   q_left:
-    question: Is the object to lift on the left side of the table, for the left hand?
-    yes_for: [lift_paper_cup, lift_plush_toy]
+    question: Is there a paper cup or a plush toy to lift with the left hand?
+    yes_if: {any: [paper_cup, plush_toy]}
     if_yes: q_cup
     if_no: q_tomato
   q_cup:
-    question: Is it a paper cup?
-    yes_for: [lift_paper_cup]
+    question: Is there a paper cup?
+    yes_if: {any: [paper_cup]}
     if_yes: lift_paper_cup
     if_no: q_plush
   q_plush:
-    question: Is it a plush toy?
-    yes_for: [lift_plush_toy]
+    question: Is there a plush toy?
+    yes_if: {any: [plush_toy]}
     if_yes: lift_plush_toy
     if_no: unknown
   q_tomato:
-    question: Is there a ripe tomato to pick up?
-    yes_for: [pick_tomato]
+    question: Is there a ripe tomato?
+    yes_if: {any: [tomato]}
     if_yes: pick_tomato
     if_no: q_block
   q_block:
-    question: Is there a wooden block to grasp and lift?
-    yes_for: [grasp_lift]
+    question: Is there a wooden block?
+    yes_if: {any: [wooden_block]}
     if_yes: grasp_lift
     if_no: unknown
