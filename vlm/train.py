@@ -306,7 +306,7 @@ def write_card(path: Path, meta: dict, tr: dict, va: dict) -> None:
 {meta['parameters']:,} parameters). Loaded by `vlm/embedded.py` (`EmbeddedBackend`).
 
 **What it does**: answers the yes/no questions of `vlm/questions/g1.yaml` about a G1 head-camera
-image. A small CNN (4 x 4 patch stem, two stride-2 stages, 32-48-64 channels, BatchNorm)
+image. A small CNN (4 x 4 patch stem, two stride-2 stages, 40-80-112 channels, BatchNorm)
 encodes the 160 x 120 image into 8 x 10 cells; the question is embedded with all-MiniLM-L6-v2
 (384-d, precomputed for the tree's questions and stored in the file as `question_embeddings`);
 the question drives 4 attention heads over the cells (keys include the cell's x, y position)
