@@ -72,12 +72,18 @@ class Recipe:
     spread: float = 1.5                # scale of the scenarios' randomization ranges
     none_every: int = 10               # seed % none_every == none_every - 1: a negative
     none_families: tuple = (("empty", 0.3), ("context_only", 0.5), ("away", 0.2))
+    keep_one_required: float = 0.5    # context_only, two required objects: keep one of them
     props: tuple = ("clutter", "train_meshes")   # the renderer's prop sets clutter is drawn from
 
 
 TRAIN = Recipe()
 RECIPES = {
     "in_distribution": TRAIN,
+    # Extra training data for the two-object conditions (the egg without the bottle, the held
+    # fork without food): every second seed a negative, mostly a scene's context with one of
+    # its two required objects.
+    "hard_negatives": Recipe(none_every=2, none_families=(("context_only", 0.8), ("empty", 0.2)),
+                             keep_one_required=0.8),
     "context_removed": Recipe(keep_context=0.0, foreign_context=(1.0,), foreign_task=0.0,
                               distractors=(0.4, 0.4, 0.2), occlusion=0.0, none_every=0),
     "context_swapped": Recipe(keep_context=0.0, foreign_context=(0.0, 0.6, 0.4), foreign_task=0.0,
@@ -206,7 +212,7 @@ class Composer:
             names = [o.name for o in scenario.objects]
             # Drop every required object, or (when there are several) all but one of them.
             drop = set(required)
-            if len(required) > 1 and rng.uniform() < 0.5:
+            if len(required) > 1 and rng.uniform() < recipe.keep_one_required:
                 drop.discard(str(rng.choice(required)))
             items = [self._vary(it, recipe, rng) for n, it in zip(names, base) if n not in drop]
             sample = SceneSample(scene=NONE_SCENE, seed=seed, instance=instance, light=light, items=tuple(items))
