@@ -332,7 +332,10 @@ scenes, p 0.3 another task's object (the tree's order then decides the label), e
 in one of 6 training variants (size, proportion, shade) or its nominal look, 0-3 clutter
 objects (primitives and 47 textured pybullet_data meshes), p 0.3 an occluder hiding 25-85 %
 of a required object; 1 of 10 seeds a negative (an empty table with clutter, a scene's context
-without its task objects, or the head turned away from the table). Viewpoint, placement and
+without its task objects, or the head turned away from the table). A further 3,000 images
+(seeds 1012000 .. 1014999) use the recipe `hard_negatives`: every second one a scene's context
+with one of its two required objects (the egg without the bottle, the held fork without food),
+added after the benchmark found those conditions weak. Viewpoint, placement and
 arm pose from the scenarios' ranges x 1.5; 5 light presets; a wood-textured table. Each batch
 also holds {SYNTHETIC_PER_BATCH} synthetic no-scene images (uniform colours, gradients, noise,
 colour patchworks; every answer "no").
