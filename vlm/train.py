@@ -113,12 +113,6 @@ def synthetic_batch(k: int, gen, H: int = 120, W: int = 160):
     return torch.stack(out)
 
 
-def tree_labels(tree, p_yes: np.ndarray) -> list[str]:
-    """Leaf key per row of p_yes (N, Q)."""
-    nodes = list(tree.nodes)
-    return [tree.walk(p_yes=dict(zip(nodes, row)))[0] for row in p_yes]
-
-
 def tree_results(tree, p_yes: np.ndarray) -> list[tuple[str, float]]:
     """(leaf, confidence) per row of p_yes (N, Q)."""
     nodes = list(tree.nodes)
@@ -151,14 +145,9 @@ def predict_tensor(net, x, q, batch: int = 128) -> np.ndarray:
 
 
 def predict(net, images: np.ndarray, q, batch: int = 128) -> np.ndarray:
-    import torch
-
-    net.eval()
-    out = []
-    with torch.inference_mode():
-        for i in range(0, len(images), batch):
-            out.append(torch.sigmoid(net(to_tensor(images[i:i + batch]), q)).numpy())
-    return np.concatenate(out)
+    """p_yes (N, Q) of uint8 images (N, H, W, 3), converted one batch at a time."""
+    return np.concatenate([predict_tensor(net, to_tensor(images[i:i + batch]), q, batch)
+                           for i in range(0, len(images), batch)])
 
 
 def evaluate(tree, p_yes: np.ndarray, records: list[dict], p_synthetic: np.ndarray | None = None) -> dict:

@@ -44,6 +44,7 @@ from vlm.g1.render import (
     Placement,
     SceneRenderer,
     SceneSample,
+    kind_of,
 )
 from vlm.tree import NONE_SCENE, load_tree
 
@@ -112,7 +113,8 @@ def roles(renderer: SceneRenderer, tree=None) -> dict[str, tuple[list[str], list
 
 
 def _visible_kind(o) -> str:
-    kind = o.model.rsplit("/", 1)[-1].removesuffix(".sdf")
+    """A scenario object's name in the tree (the twin of Item.visible_kind)."""
+    kind = kind_of(o.model)
     return f"{o.relative_to}:{kind}" if o.relative_to in ("left_hand", "right_hand") else kind
 
 
@@ -171,7 +173,7 @@ class Composer:
         base = self.r.instance_items(instance)
         required, context = self.roles[scene]
         names = [o.name for o in scenario.objects]
-        kinds = {o.name: _visible_kind(o).split(":")[-1] for o in scenario.objects}
+        kinds = {o.name: kind_of(o.model) for o in scenario.objects}
         items = []
         for name, it in zip(names, base):
             is_required = name in required

@@ -393,13 +393,6 @@ class SceneRenderer:
         image = query.RenderColorImage(camera, self.scene_graph.world_frame_id(), self.X_WC(sample.instance))
         return np.array(image.data[:, :, :3], copy=True)
 
-    def render_labels(self, sample: SceneSample) -> np.ndarray:
-        """Label image (H, W) int of the current pose (call `pose` first)."""
-        query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
-        image = query.RenderLabelImage(self.cameras[0], self.scene_graph.world_frame_id(),
-                                       self.X_WC(sample.instance))
-        return np.array(image.data[:, :, 0], copy=True)
-
     def body_label(self, body) -> int:
         """The render label Drake's plant gives a body's geometries (its body index)."""
         return int(body.index())
