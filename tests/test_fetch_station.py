@@ -73,3 +73,37 @@ def test_the_pipeline_exports_its_results_and_without_an_agent_the_skill_command
     assert names(skills.get_input_port(i) for i in range(skills.num_input_ports())) == ["nav_command", "arm_command"]
     outputs = names(skills.get_output_port(i) for i in range(skills.num_output_ports()))
     assert {"nav_state", "arm_state", "fetch_state"} <= set(outputs) and "flags" not in outputs
+
+
+def test_only_the_render_world_renders_and_the_cameras_still_see_the_scene(station):
+    """The simulation SceneGraph holds no renderer (its contact queries update no render
+    poses); the head camera looks at the render-only SceneGraph, posed from the plant's
+    state, and still sees the home: a varied colour image, finite depth where the floor is,
+    and render labels that are the simulation plant's body indices."""
+    import numpy as np
+    from pydrake.geometry import RenderLabel, SceneGraph
+
+    assert station.scene_graph.RendererCount() == 0
+    assert station.render_scene_graph.HasRenderer(station.scenario.camera.renderer_name)
+    renderers = [s for s in station.GetSystems() if isinstance(s, SceneGraph) and s.RendererCount() > 0]
+    assert renderers == [station.render_scene_graph]
+    assert station.render_plant.GetPositionNames() == station.plant.GetPositionNames()
+    context = station.CreateDefaultContext()
+    rgb = np.asarray(station.GetOutputPort("head_camera_color_image").Eval(context).data)[:, :, :3].copy()
+    depth = np.asarray(station.GetOutputPort("head_camera_depth_image").Eval(context).data)[:, :, 0]
+    label = np.asarray(station.GetOutputPort("head_camera_label_image").Eval(context).data)[:, :, 0]
+    assert rgb.reshape(-1, 3).std(axis=0).max() > 5.0
+    # The floor (the world body's visuals, label 0) fills part of the view, at finite depth.
+    floor = depth[label == int(station.plant.world_body().index())]
+    assert floor.size > 0.05 * depth.size
+    assert np.isfinite(floor).all() and (floor > 0.3).all() and (floor < 10.0).all()
+    bodies = set(range(station.plant.num_bodies()))  # render labels are body indices
+    seen = set(np.unique(label).tolist())
+    reserved = {int(RenderLabel.kEmpty), int(RenderLabel.kDontCare), int(RenderLabel.kDoNotRender)}
+    assert seen & bodies and seen <= bodies | reserved
+    # The render world follows the simulation plant's state: turning the base turns the view.
+    pc = station.plant.GetMyMutableContextFromRoot(context)
+    yaw = station.plant.GetJointByName("base_yaw_joint", station.fetch)
+    yaw.set_angle(pc, yaw.get_angle(pc) + 1.5)
+    turned = np.asarray(station.GetOutputPort("head_camera_color_image").Eval(context).data)[:, :, :3]
+    assert np.abs(turned.astype(int) - rgb.astype(int)).mean() > 1.0

@@ -7,7 +7,14 @@ the agent are composed around it in diagrams/fetch/pipeline.py.
 
     fetch_desired_state ─► ZeroOrderHold ─► plant PD actuators (desired state)
     plant fetch state ─► FetchGravityCompensation ─► ZeroOrderHold ─► plant actuation
-    SceneGraph ─► RgbdSensor (head) ─► head_camera_{color,depth,label}_image
+    plant world_state ─► MultibodyPositionToGeometryPose ─► render SceneGraph ─► RgbdSensor (head)
+      ─► head_camera_{color,depth,label}_image
+
+Rendering: the camera looks at a second, render-only SceneGraph holding the VTK renderer,
+posed from the simulation plant's state by MultibodyPositionToGeometryPose on a
+render-only plant with the same models in the same order (add_render_world). The
+simulation SceneGraph holds no renderer, so its geometry queries (contact, every physics
+step) update no render poses; the render chain is evaluated only when an image is.
 
 Physics: MultibodyPlant from the scenario's MultibodyPlantConfig (discrete SAP,
 hydroelastic contact with point-contact fallback). The base is dynamic, on PD actuators of
@@ -25,12 +32,15 @@ from pydrake.geometry import (
     GeometrySet,
     MakeRenderEngineVtk,
     RenderEngineVtkParams,
+    Role,
+    SceneGraph,
 )
-from pydrake.multibody.plant import AddMultibodyPlant
-from pydrake.multibody.tree import PdControllerGains
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.multibody.tree import BodyIndex, PdControllerGains
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import ApplyLcmBusConfig
 from pydrake.systems.primitives import ZeroOrderHold
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.systems.sensors import ApplyCameraConfig
 
 from diagrams.fetch.world import add_home, add_objects, object_initial_pose
@@ -71,7 +81,8 @@ class FetchStation(Diagram):
     `query_object` is for visualizers.
 
     Members (for building around the station, not for reading results): `plant`,
-    `scene_graph`, `fetch` (model instance), `camera` (RgbdSensor), `intrinsics`,
+    `scene_graph` (simulation; no renderer), `render_plant` / `render_scene_graph` (the
+    cameras' render-only world), `fetch` (model instance), `camera` (RgbdSensor), `intrinsics`,
     `furniture_bodies`, `object_bodies`, `episode`, `scenario`, and the sizes `fetch_nq`,
     `fetch_state_size`, `world_state_size`, `fetch_num_actuators` (all from the plant).
     """
@@ -98,13 +109,15 @@ class FetchStation(Diagram):
         self.world_state_size = plant.num_multibody_states()
         self.fetch_num_actuators = plant.num_actuated_dofs(self.fetch)
 
-        # Head RGB-D camera (scenario.camera: Drake's CameraConfig) on the "vtk" renderer.
-        # The images go to the systems through ports only: the LCM bus is a no-op bus, so
-        # ApplyCameraConfig adds no image publishers.
-        scene_graph.AddRenderer(scenario.camera.renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
+        # Head RGB-D camera (scenario.camera: Drake's CameraConfig) on the "vtk" renderer of
+        # the render-only world. The images go to the systems through ports only: the LCM
+        # bus is a no-op bus, so ApplyCameraConfig adds no image publishers.
+        self.render_plant, self.render_scene_graph = add_render_world(builder, plant, episode)
+        self.render_scene_graph.AddRenderer(scenario.camera.renderer_name,
+                                            MakeRenderEngineVtk(RenderEngineVtkParams()))
         lcm_buses = ApplyLcmBusConfig({scenario.camera.lcm_bus: None}, builder)
-        ApplyCameraConfig(config=scenario.camera, builder=builder, lcm_buses=lcm_buses, plant=plant,
-                          scene_graph=scene_graph)
+        ApplyCameraConfig(config=scenario.camera, builder=builder, lcm_buses=lcm_buses, plant=self.render_plant,
+                          scene_graph=self.render_scene_graph)
         self.camera = builder.GetSubsystemByName(f"rgbd_sensor_{scenario.camera.name}")
         self.intrinsics = Intrinsics.from_camera_info(self.camera.default_color_render_camera().core().intrinsics())
 
@@ -174,3 +187,44 @@ class FetchStation(Diagram):
             ids += plant.GetCollisionGeometriesForBody(plant.get_body(b))
         self.scene_graph.collision_filter_manager().Apply(
             CollisionFilterDeclaration().ExcludeWithin(GeometrySet(ids)))
+
+
+# ----------------------------------------------------------------------------------------------
+def _body_names(plant) -> list[tuple[str, str]]:
+    """(model instance, body) names in body-index order: what the render labels (body
+    indices) mean."""
+    bodies = [plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies())]
+    return [(plant.GetModelInstanceName(b.model_instance()), b.name()) for b in bodies]
+
+
+def add_render_world(builder, plant, episode: Episode) -> tuple[MultibodyPlant, SceneGraph]:
+    """A second SceneGraph ("render_scene_graph"), for the cameras only, posed from the
+    simulation plant's state (as diagrams/g1/station.py's add_render_world).
+
+    SceneGraph updates the poses in every render engine it holds whenever any geometry
+    query is made, so a renderer in the simulation's SceneGraph costs a VTK pose update of
+    every visual at every contact query, although the camera renders only at decisions.
+    Here the same models (add_fetch, add_home, add_objects: same order, so the same state
+    layout, body indices and so render labels, which are body indices) are registered in a
+    render-only plant whose geometry poses come from `MultibodyPositionToGeometryPose` on
+    the simulation plant's state; that chain is evaluated only when a camera renders. The
+    render world has no proximity geometry (nothing queries contact in it)."""
+    render_plant = MultibodyPlant(0.0)
+    render_sg = builder.AddNamedSystem("render_scene_graph", SceneGraph())
+    render_plant.RegisterAsSourceForSceneGraph(render_sg)
+    add_fetch(render_plant)
+    add_home(render_plant, episode.home)
+    add_objects(render_plant, episode.objects)
+    render_plant.Finalize()
+    if render_plant.GetPositionNames() != plant.GetPositionNames():
+        raise RuntimeError("the render plant's positions differ from the simulation plant's")
+    if _body_names(render_plant) != _body_names(plant):
+        raise RuntimeError("the render plant's bodies (render labels) differ from the simulation plant's")
+    source = render_plant.get_source_id()
+    for g in render_sg.model_inspector().GetAllGeometryIds(Role.kProximity):
+        render_sg.RemoveRole(source, g, Role.kProximity)
+    to_pose = builder.AddNamedSystem("render_poses", MultibodyPositionToGeometryPose(
+        render_plant, input_multibody_state=True))
+    builder.Connect(plant.get_state_output_port(), to_pose.get_input_port())
+    builder.Connect(to_pose.get_output_port(), render_sg.get_source_pose_port(source))
+    return render_plant, render_sg

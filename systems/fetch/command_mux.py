@@ -36,7 +36,9 @@ class FetchCommandMux(LeafSystem):
         self._ih = [index[n] for n in HEAD]
         self._ia = [index[n] for n in ARM8]
         self._ig = [index[n] for n in FINGERS]
-        self._desired_state = self.DeclareVectorOutputPort("desired_state", 2 * len(JOINTS), self._calc)
+        # A function of the inputs only (no time, state or parameters).
+        self._desired_state = self.DeclareVectorOutputPort("desired_state", 2 * len(JOINTS), self._calc,
+                                                           prerequisites_of_calc={self.all_input_ports_ticket()})
 
     def get_base_desired_input_port(self):
         return self._base
