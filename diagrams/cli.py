@@ -43,7 +43,7 @@ def cmd_list(args) -> int:
 # Options of `run` that only one robot reads: flag -> (attribute, the value that means "not given").
 G1_ONLY = {"--duration": ("duration", None), "--label": ("label", None), "--vlm": ("vlm", None),
            "--trust-remote-code": ("trust_remote_code", False), "--gains": ("gains", None),
-           "--gripper-angle": ("gripper_angle", None)}
+           "--gripper-angle": ("gripper_angle", None), "--perturb": ("perturb", None)}
 FETCH_ONLY = {"--agent": ("agent", None), "--max-steps": ("max_steps", None)}
 
 
@@ -137,6 +137,10 @@ def register(subparsers) -> None:
                     help="override the retrieved impedance gains, paper scale (e.g. right:2,1 or 4,1.5 for both arms); repeatable")
     g1.add_argument("--gripper-angle", action="append", metavar="[ARM:]RAD",
                     help="pin the gripper closing angle in radians (e.g. right:0.22); repeatable")
+    g1.add_argument("--perturb", action="append", metavar="height=M|shift=M|obstacle",
+                    help="model error the controller does not know: table top M metres higher (-: lower), "
+                    "objects shifted M metres in a seeded direction, a soft foam obstacle in the hand's path; "
+                    "repeatable, combinable (scenarios/g1/perturbation.py)")
     fetch = p.add_argument_group("fetch/... scenarios")
     fetch.add_argument("--agent", default=None, help="the deciding agent: expert or replay (default: the scenario's)")
     fetch.add_argument("--max-steps", type=int, default=None, help="decision limit per episode")

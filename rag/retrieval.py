@@ -349,6 +349,21 @@ class Retriever:
             margin=result.margin if result else 0.0,
         )
 
+    def pending_parameters(self, *, gripper_angles: dict[str, float] | None = None) -> ControlParameters:
+        """Before the first label (perception has not answered yet): the most compliant
+        validated gains on both arms, and each gripper held at `gripper_angles[arm]` (the
+        angle its fingers start at, so a tool held from the start stays held), open where
+        none is given. Not an abstention (`abstained=False`: nothing was asked yet);
+        `note` starts with "pending"."""
+        arm = self.fallback_arm()
+        angles = {name: float((gripper_angles or {}).get(name, GRIPPER_OPEN)) for name in ARMS}
+        arms = {name: ArmParameters(K=arm.K, D=arm.D, gripper_angle=angles[name]) for name in ARMS}
+        return ControlParameters(
+            left=arms["left"], right=arms["right"], abstained=False,
+            note=(f"pending: no label yet; most compliant gains K={list(arm.K)} D={list(arm.D)} "
+                  f"(from {self.fallback_gains.origin}) on both arms, grippers held at "
+                  + ", ".join(f"{name} {angles[name]:g} rad" for name in ARMS)))
+
     def control_parameters(self, result: RetrievalResult) -> ControlParameters:
         """Per-arm gains and gripper angles of an accepted result, or the fallback.
         An arm the task does not use gets the most compliant gains and an open gripper;

@@ -254,11 +254,12 @@ def test_telemetry_columns_name_each_arm_then_each_object(world):
     bodies, frames = hand_setup(plant, g1)
     system = Telemetry(plant=plant, hand_bodies=bodies, hand_frames=frames, objects={"block": block})
     per_arm = lambda s: ([f"{s}_{k}_{a}" for k in ("des", "cmd", "act") for a in "xyz"]
-                         + [f"{s}_f_hand_{a}" for a in "xyz"] + [f"{s}_finger"]
+                         + [f"{s}_f_hand_{a}" for a in "xyz"] + [f"{s}_finger", f"{s}_f_hand_peak"]
                          + [f"{s}_f_virtual_{a}" for a in "xyz"] + [f"{s}_f_est_{a}" for a in "xyz"])
-    expected = per_arm("left") + per_arm("right") + ["block_force", "block_x", "block_y", "block_z", "block_tilt"]
+    expected = per_arm("left") + per_arm("right") + ["block_force", "block_force_peak", "block_x", "block_y",
+                                                     "block_z", "block_tilt"]
     assert system.columns() == expected
-    assert system.GetOutputPort("telemetry").size() == len(expected) == 43
+    assert system.GetOutputPort("telemetry").size() == len(expected) == 46
 
 
 def test_telemetry_values_for_a_known_pose_without_contact(world):

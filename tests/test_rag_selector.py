@@ -198,3 +198,52 @@ def test_labels_are_precomputed_at_construction_and_give_the_same_parameters(rea
         task = _task(label)
         assert _step(warmed, _standalone(warmed, task)) == _step(plain, _standalone(plain, task))
     assert fresh.retrieve(labels[0]).precomputed == 2
+
+
+# -- the pending state: before the first label ------------------------------------------------
+
+_NOT_YET = TaskInference(label="", confidence=0.0, source="")  # VlmClassifier before it classifies
+
+
+def test_pending_state_keeps_a_start_closed_gripper_closed(real):
+    pending = real.pending_parameters(gripper_angles={"right": 0.33})
+    selector = RagSelector(retriever=real, pending=pending)
+    context = _standalone(selector, _NOT_YET)
+    assert selector.GetOutputPort("control_parameters").Eval(context) == pending  # the initial state
+    params = _step(selector, context)
+    assert params.right.gripper_angle == 0.33 and params.left.gripper_angle == GRIPPER_OPEN
+    assert not params.abstained and params.note.startswith("pending")
+    assert params.right.K == real.fallback_arm().K  # the most compliant gains meanwhile
+    # The first label replaces it.
+    selector.GetInputPort("task_inference").FixValue(context, Value(_task("poke the food with a fork")))
+    assert _step(selector, context).gripper_id == "fork"
+
+
+def test_abstention_still_opens_both_grippers_with_a_pending_state(real):
+    selector = RagSelector(retriever=real, pending=real.pending_parameters(gripper_angles={"right": 0.33}),
+                           min_label_confidence=0.5)
+    context = _standalone(selector, _task("poke the food with a fork", confidence=0.2))
+    params = _step(selector, context)
+    assert params.abstained and params.right.gripper_angle == GRIPPER_OPEN == params.left.gripper_angle
+
+
+def test_default_pending_state_opens_both_grippers_without_abstaining(real):
+    selector = RagSelector(retriever=real)
+    params = _step(selector, _standalone(selector, _NOT_YET))
+    assert not params.abstained and params.right.gripper_angle == GRIPPER_OPEN == params.left.gripper_angle
+    with pytest.raises(UserError, match="pending"):
+        RagSelector(retriever=real, pending="open")
+
+
+def test_a_label_is_retrieved_one_check_after_it_appears(counting):
+    builder = DiagramBuilder()
+    selector = builder.AddSystem(RagSelector(retriever=counting, label_check_period=0.02))
+    simulator = Simulator(builder.Build())
+    context = selector.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    port = selector.GetInputPort("task_inference")
+    port.FixValue(context, Value(_NOT_YET))
+    simulator.Initialize()
+    assert selector.GetOutputPort("control_parameters").Eval(context).note.startswith("pending")
+    port.FixValue(context, Value(_task("poke the food with a fork")))
+    simulator.AdvanceTo(0.03)
+    assert selector.GetOutputPort("control_parameters").Eval(context).gripper_id == "fork"

@@ -9,6 +9,7 @@ and everything that decides around it.
                      ─► X_WC ─► DifferentialInverseKinematicsController (both hands)
                      ─► JointTargets (+ gripper command, + gripper angle) ─► station.desired_state
     station (body poses, contact results, robot state) ─► Telemetry ─► VectorLogSink
+    station.contact_results ─► ContactPeaks (plant step) ─► Telemetry (peak columns)
 
 .. pydrake_system::
 
@@ -52,12 +53,15 @@ from pydrake.systems.primitives import (
     VectorLogSink,
 )
 
+from common.envelope import GRIPPER_CLOSED, GRIPPER_OPEN
 from common.types import ARMS, ArmParameters, ControlParameters, TaskInference
 from diagrams.g1.station import G1Station, actuator_order, build_g1_station
 from models.g1.config import G1StationConfig, load_station_config
 from models.g1.robot import ControlPlant, arm_joint_names, finger_joint_names
 from models.g1.scene import resolve_frame_pose
+from scenarios.g1.perturbation import OBSTACLE_NAME
 from scenarios.g1.schema import Instance
+from systems.g1.contact_peaks import ContactPeaks
 from systems.g1.finger_angles import FingerAngles
 from systems.g1.force_estimator import ExternalForceEstimator
 from systems.g1.hand_motion import ArmPlan, HandMotionSource
@@ -137,6 +141,17 @@ def motion_plans(instance: Instance, *, X_WT: RigidTransform, X_WO: dict, X_WH: 
     return plans
 
 
+def initial_finger_angles(instance: Instance) -> dict[str, float]:
+    """Arm -> the angle its fingers start at (finger a of the instance's initial posture),
+    inside the gripper envelope; arms whose posture does not set it are left out (open)."""
+    out = {}
+    for side in ARMS:
+        joint = finger_joint_names(side)[0]
+        if joint in instance.initial_posture:
+            out[side] = float(np.clip(instance.initial_posture[joint], GRIPPER_OPEN, GRIPPER_CLOSED))
+    return out
+
+
 def make_diff_ik(control: ControlPlant, cfg: G1StationConfig):
     """Differential IK for both hands at once (Drake's multi-frame controller). Returns
     (controller, the hand frames' scoped names, the active position indices)."""
@@ -167,30 +182,38 @@ def make_diff_ik(control: ControlPlant, cfg: G1StationConfig):
     return controller, frames, np.flatnonzero(active)
 
 
-def add_parameter_source(builder, source: ParameterSource, cfg: G1StationConfig, image_port):
+def add_parameter_source(builder, source: ParameterSource, cfg: G1StationConfig, image_port,
+                         initial_angles: dict[str, float] | None = None):
     """Adds the systems that produce ControlParameters; returns (control_parameters port,
-    task_inference port or None)."""
+    task_inference port or None). `initial_angles` (arm -> the finger angle it starts at)
+    is what RagSelector holds each gripper at until the first label arrives."""
     if source.vlm is None and source.label is None:
         params = builder.AddNamedSystem("control_parameters", ConstantValueSource(
             Value(source.pinned or default_control_parameters(cfg))))
         return params.get_output_port(), None
     from rag.retrieval import default_retriever
-    from systems.g1.rag_selector import RagSelector
+    from systems.g1.rag_selector import LABEL_CHECK_PERIOD_S, RagSelector
+    check_period = LABEL_CHECK_PERIOD_S
     if source.vlm is not None:
         from systems.g1.vlm_classifier import make_vlm_classifier
         vlm = builder.AddSystem(make_vlm_classifier(source.vlm, trust_remote_code=source.trust_remote_code))
         builder.Connect(image_port, vlm.get_color_image_input_port())
         task_port = vlm.get_task_inference_output_port()
         labels = tuple(vlm.classifier.tree.labels.values())  # the tree's leaves: a closed set
+        # Check for a new label as often as the classifier may produce its first one.
+        check_period = vlm.retry_period
     else:
         pinned = builder.AddNamedSystem("pinned_label", ConstantValueSource(Value(TaskInference(
             label=source.label, confidence=1.0, source="pinned"))))
         task_port = pinned.get_output_port()
         labels = (source.label,)
     # Labels the perception model is not confident about give retrieval's safe fallback.
-    # The labels it can produce are embedded once, when the selector is built.
-    selector = builder.AddSystem(RagSelector(retriever=default_retriever(), labels=labels,
-                                             min_label_confidence=cfg.perception.min_label_confidence))
+    # The labels it can produce are embedded once, when the selector is built. Until the
+    # first label: the pending parameters (grippers held at their initial angles).
+    retriever = default_retriever()
+    selector = builder.AddSystem(RagSelector(
+        retriever=retriever, labels=labels, min_label_confidence=cfg.perception.min_label_confidence,
+        label_check_period=check_period, pending=retriever.pending_parameters(gripper_angles=initial_angles)))
     builder.Connect(task_port, selector.get_task_inference_input_port())
     out = selector.get_control_parameters_output_port()
     if source.pins is not None:
@@ -216,12 +239,15 @@ def build_g1_pipeline(instance: Instance, *, source: ParameterSource | None = No
     station = builder.AddSystem(st.diagram)
     control, X_WH = st.control, st.X_WH
 
-    plans = motion_plans(instance, X_WT=RigidTransform(cfg.table_xyz), X_WO=st.X_WO, X_WH=X_WH)
+    # The plan is resolved against the unperturbed instance (the world may differ: an
+    # instance's perturbation is a model error the controller does not know about).
+    plans = motion_plans(instance, X_WT=st.X_WT_plan, X_WO=st.X_WO_plan, X_WH=X_WH)
     hand_motion = builder.AddNamedSystem("hand_motion", HandMotionSource(
         plans=plans, gripper_ramp=cfg.control.gripper_ramp))
 
     image_port = station.GetOutputPort("perception_image") if station.HasOutputPort("perception_image") else None
-    params_port, task_port = add_parameter_source(builder, source, cfg, image_port)
+    params_port, task_port = add_parameter_source(builder, source, cfg, image_port,
+                                                  initial_angles=initial_finger_angles(instance))
 
     # Compliance: per arm, an external-force estimate from the joint controllers' torques
     # drives the virtual mass-spring-damper between desired and compliant hand pose.
@@ -278,8 +304,18 @@ def build_g1_pipeline(instance: Instance, *, source: ParameterSource | None = No
     for side in ARMS:
         frame = plant.GetFrameByName(f"{side}_hand", g1)
         hand_frames[side] = (frame.body(), frame.GetFixedPoseInBodyFrame())
+    # Tracked objects: the scene's, and the perturbation's obstacle (its contact forces).
+    tracked = dict(st.objects)
+    if st.obstacle is not None:
+        tracked[OBSTACLE_NAME] = st.obstacle
     telemetry = builder.AddNamedSystem("telemetry", Telemetry(
-        plant=plant, hand_bodies=hand_bodies, hand_frames=hand_frames, objects=st.objects))
+        plant=plant, hand_bodies=hand_bodies, hand_frames=hand_frames, objects=tracked))
+    # Contact-force maxima at the plant's step between two telemetry samples.
+    telemetry_period = cfg.control.diff_ik_period * 2
+    peaks = builder.AddSystem(ContactPeaks(plant=plant, hand_bodies=hand_bodies, objects=tracked,
+                                           period=plant.time_step() or telemetry_period, window=telemetry_period))
+    builder.Connect(station.GetOutputPort("contact_results"), peaks.GetInputPort("contact_results"))
+    builder.Connect(peaks.GetOutputPort("peaks"), telemetry.GetInputPort("contact_peaks"))
     builder.Connect(station.GetOutputPort("body_poses"), telemetry.GetInputPort("body_poses"))
     builder.Connect(station.GetOutputPort("contact_results"), telemetry.GetInputPort("contact_results"))
     for side in ARMS:
@@ -288,7 +324,7 @@ def build_g1_pipeline(instance: Instance, *, source: ParameterSource | None = No
         builder.Connect(impedance[side].get_virtual_force_output_port(), telemetry.GetInputPort(f"F_virtual_{side}"))
         builder.Connect(estimators[side].get_F_ext_output_port(), telemetry.GetInputPort(f"F_est_{side}"))
     builder.Connect(finger_q.get_output_port(), telemetry.GetInputPort("gripper_state"))
-    logger = LogVectorOutput(telemetry.get_output_port(), builder, publish_period=cfg.control.diff_ik_period * 2)
+    logger = LogVectorOutput(telemetry.get_output_port(), builder, publish_period=telemetry_period)
     logger.set_name("telemetry_log")
 
     builder.ExportOutput(params_port, "control_parameters")

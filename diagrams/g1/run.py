@@ -128,11 +128,15 @@ def write_plots(record_dir: Path, scenario, cols, rows) -> None:
     for fname, series, ylabel in (
         ("z_tracking.png", (("des_z", "desired"), ("cmd_z", "compliant (impedance)"), ("act_z", "measured")), "hand z [m]"),
         ("forces.png", (("f_virtual_z", "virtual K e + D ė"), ("f_est_z", "estimated (momentum observer)"),
-                        ("f_hand_z", "true contact (plant)")), "normal force on the hand [N]"),
+                        ("f_hand_z", "true contact (plant)"),
+                        ("f_hand_peak", "true contact |z|, peak at the plant step since the last sample")),
+         "normal force on the hand [N]"),
     ):
         fig, axes = plt.subplots(len(arms), 1, figsize=(9, 3.2 * len(arms)), squeeze=False, sharex=True)
         for ax, side in zip(axes[:, 0], arms):
             for key, label in series:
+                if f"{side}_{key}" not in c:
+                    continue
                 ax.plot(c["time"], c[f"{side}_{key}"], label=label, lw=1.3)
             ax.set_ylabel(ylabel)
             ax.set_title(f"{side} arm")
@@ -196,7 +200,9 @@ def run_instance(instance: Instance, *, record_dir: Path | None = None, duration
     (summary `"status": "interrupted"` or `"failed"`) and is then re-raised, with the
     exception's `partial_results` attribute naming record_dir."""
     duration = float(duration if duration is not None else instance.scenario.duration)
-    summary = {"scenario": name, "seed": instance.seed, "duration": duration, "status": "building"}
+    summary = {"scenario": name, "seed": instance.seed, "duration": duration, "status": "building",
+               # The model error applied to the world (None: the world is the plan's).
+               "perturbation": instance.perturbation.summary() if instance.perturbation is not None else None}
     if record_dir is not None:
         record_dir.mkdir(parents=True, exist_ok=True)
     meshcat = pipeline = context = None
@@ -256,6 +262,10 @@ def run_instance(instance: Instance, *, record_dir: Path | None = None, duration
         cols, rows = ["time"], np.zeros((0, 1))
     summary["tracking"] = tracking_summary(cols, rows)
     summary.update(outcome_summary(instance.scenario, cols, rows, ok=summary["status"] == "ok"))
+    # Per tracked object (and the perturbation's obstacle): its peak single-contact force [N]
+    # at the plant rate over the run.
+    summary["object_peak_forces"] = {c.removesuffix("_force_peak"): float(rows[:, i].max()) if len(rows) else 0.0
+                                     for i, c in enumerate(cols) if c.endswith("_force_peak")}
     if pipeline is not None and context is not None:
         try:
             summary.update(selection_summary(pipeline, context))

@@ -38,9 +38,16 @@ example-robot-data's G1); objects are models/objects/*.sdf; settings are
 models/g1/g1_station.yaml (models/g1/config.py: G1StationConfig). Initial conditions are
 the plant's defaults (robot posture: SetDefaultPositions; free objects: their default
 floating-base poses), so a fresh context starts at the instance's state.
+
+An instance's perturbation (scenarios/g1/perturbation.py) changes the world built here and
+nothing else: the table (and what stands on it) at the perturbed height, the shifted
+objects moved, the foam obstacle welded in place; `G1Station.X_WO` is the world's truth,
+`X_WO_plan` and `X_WT_plan` are the unperturbed poses the pipeline's plan is resolved
+against.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,8 +60,9 @@ from pydrake.geometry import (
     Role,
     SceneGraph,
 )
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
+from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex, RigidBody
 from pydrake.systems.framework import Diagram, DiagramBuilder
@@ -71,7 +79,15 @@ from models.g1.robot import (
     instance_position_index,
     make_control_plant,
 )
-from models.g1.scene import add_scene, camera_pose_in_body, clear_color, make_lights
+from models.g1.scene import (
+    OBJECTS,
+    add_scene,
+    camera_pose_in_body,
+    clear_color,
+    make_lights,
+    resolve_frame_pose,
+)
+from scenarios.g1.perturbation import OBSTACLE_NAME
 from scenarios.g1.schema import Instance
 from systems.g1.gravity_compensation import GravityCompensation
 
@@ -101,6 +117,51 @@ class G1Station:
     X_WO: dict[str, RigidTransform]
     # The hands' initial poses in world, "left_hand" / "right_hand" (at the initial posture).
     X_WH: dict[str, RigidTransform]
+    # The poses the plan assumes: the objects' and the table top's without the instance's
+    # perturbation (equal to X_WO and the configured table without one).
+    X_WO_plan: dict[str, RigidTransform] = dataclasses.field(default_factory=dict)
+    X_WT_plan: RigidTransform = dataclasses.field(default_factory=RigidTransform)
+    # The perturbation's foam obstacle (a body of `plant` welded to the world), or None.
+    obstacle: RigidBody | None = None
+
+
+def world_of(instance: Instance, cfg: G1StationConfig) -> tuple[Instance, G1StationConfig]:
+    """The instance and station configuration of the world to build: with the instance's
+    perturbation applied (table height, shifted objects), else the given ones."""
+    p = instance.perturbation
+    if p is None or not (p.height or p.shift):
+        return instance, cfg
+    offsets = {name: (tuple(np.add(dxyz, p.object_shift(name))), drpy)
+               for name, (dxyz, drpy) in instance.object_offsets.items()}
+    world_cfg = dataclasses.replace(cfg, table_xyz=list(np.add(cfg.table_xyz, [0.0, 0.0, p.height])))
+    return dataclasses.replace(instance, object_offsets=offsets), world_cfg
+
+
+def plan_object_poses(instance: Instance, cfg: G1StationConfig, X_WH: dict) -> dict[str, RigidTransform]:
+    """The objects' poses in world as the plan assumes them: the unperturbed instance,
+    resolved as models/g1/scene.py: add_scene places them."""
+    X_WT = RigidTransform(cfg.table_xyz)
+    out = {}
+    for o in instance.scenario.objects:
+        dxyz, drpy = instance.object_offsets[o.name]
+        X_FO = RigidTransform(RollPitchYaw(np.add(o.rpy, drpy)), np.add(o.xyz, dxyz))
+        out[o.name] = resolve_frame_pose(o.relative_to, table=X_WT, objects={}, hands=X_WH).multiply(X_FO)
+    return out
+
+
+def add_obstacle(plant, instance: Instance) -> RigidBody | None:
+    """Welds the perturbation's foam obstacle (models/objects/foam_obstacle[_tall].sdf) to the
+    world on the (perturbed) table top; returns its body, or None without one."""
+    p = instance.perturbation
+    xyz = p.obstacle_world_xyz() if p is not None else None
+    if xyz is None:
+        return None
+    mi = Parser(plant).AddModels(str(OBJECTS / p.obstacle_model))[0]
+    plant.RenameModelInstance(mi, OBSTACLE_NAME)
+    body = plant.GetBodyByName(OBSTACLE_NAME, mi)
+    plant.WeldFrames(plant.world_frame(), body.body_frame(),
+                     RigidTransform(RollPitchYaw(0.0, 0.0, p.obstacle_yaw), xyz))
+    return body
 
 
 def actuator_order(plant: MultibodyPlant, g1: ModelInstanceIndex) -> list[int]:
@@ -117,7 +178,9 @@ def build_g1_station(instance: Instance, *, cfg: G1StationConfig, meshcat=None,
     g1 = add_g1(plant, cfg, actuators=True)
     control = make_control_plant(cfg, instance.initial_posture)
     X_WH = {f"{side}_hand": control.hand_pose(side) for side in ARMS}
-    _, objects, X_WO = add_scene(plant, instance, cfg, X_WH)
+    world_instance, world_cfg = world_of(instance, cfg)
+    _, objects, X_WO = add_scene(plant, world_instance, world_cfg, X_WH)
+    obstacle = add_obstacle(plant, instance)
     plant.Finalize()
     plant.SetDefaultPositions(g1, control.q0)
     robot_bodies = [plant.get_body(i) for i in plant.GetBodyIndices(g1)]
@@ -154,7 +217,8 @@ def build_g1_station(instance: Instance, *, cfg: G1StationConfig, meshcat=None,
     diagram = builder.Build()
     diagram.set_name("g1_station")
     return G1Station(diagram=diagram, plant=plant, g1=g1, control=control, objects=objects,
-                     X_WO=X_WO, X_WH=X_WH)
+                     X_WO=X_WO, X_WH=X_WH, X_WO_plan=plan_object_poses(instance, cfg, X_WH),
+                     X_WT_plan=RigidTransform(cfg.table_xyz), obstacle=obstacle)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -183,7 +247,9 @@ def add_render_world(builder, plant, cfg: G1StationConfig, instance: Instance, X
     render_sg = builder.AddNamedSystem("render_scene_graph", SceneGraph())
     render_plant.RegisterAsSourceForSceneGraph(render_sg)
     g1 = add_g1(render_plant, cfg, actuators=False)
-    add_scene(render_plant, instance, cfg, X_WH)
+    world_instance, world_cfg = world_of(instance, cfg)
+    add_scene(render_plant, world_instance, world_cfg, X_WH)
+    add_obstacle(render_plant, instance)
     render_plant.Finalize()
     if render_plant.GetPositionNames() != plant.GetPositionNames():
         raise RuntimeError("the render plant's positions differ from the simulation plant's")

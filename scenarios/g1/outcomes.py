@@ -3,6 +3,13 @@ by Telemetry), and the control metrics of the paper's table.
 
 A scenario lists its checks in `outcomes:` (see `OutcomeCheck`); a run succeeds when all
 pass. Forces are the plant's true contact forces, never the controller's estimate.
+
+Checks of a maximum (contact_kept's `max`, max_force, peak_force_band) and the metrics'
+`max_contact_force` read the peak columns (``{side}_f_hand_peak``, ``{object}_force_peak``:
+the maxima at the plant's step since the previous sample, systems/g1/contact_peaks.py),
+so a contact peak between two 25 Hz samples counts; fractions of a window (in contact,
+inside a band) count the samples themselves. A time series without peak columns (older
+recordings, synthetic tests) falls back to the sampled values.
 """
 from __future__ import annotations
 
@@ -18,6 +25,20 @@ CONTACT_THRESHOLD_N = 0.2
 
 def _col(columns, rows, name):
     return rows[:, columns.index(name)]
+
+
+def _hand_peak(columns, rows, side):
+    """Per sample, the largest |f_z| on the arm's gripper since the previous sample."""
+    name = f"{side}_f_hand_peak"
+    if name in columns:
+        return _col(columns, rows, name)
+    return np.abs(_col(columns, rows, f"{side}_f_hand_z"))
+
+
+def _object_peak(columns, rows, obj):
+    """Per sample, the largest single-contact force on the object since the previous sample."""
+    name = f"{obj}_force_peak"
+    return _col(columns, rows, name if name in columns else f"{obj}_force")
 
 
 def _window(t, window):
@@ -36,7 +57,8 @@ def check_outcome(check, columns, rows) -> dict:
         if check.kind == "contact_kept":
             in_contact = np.linalg.norm(f, axis=1) > CONTACT_THRESHOLD_N
             frac = float(in_contact.mean()) if len(in_contact) else 0.0
-            peak = float(np.abs(f[:, 2]).max()) if len(f) else 0.0
+            fz_peak = _hand_peak(columns, rows, check.arm)[w]
+            peak = float(fz_peak.max()) if len(fz_peak) else 0.0
             ok_contact = frac >= check.fraction
             ok_force = math.isnan(check.max) or peak <= check.max
             result.update(passed=bool(ok_contact and ok_force), value=frac, peak_normal_force=peak,
@@ -54,7 +76,7 @@ def check_outcome(check, columns, rows) -> dict:
                           f"normal force in [{check.min}, {check.max}] N for {frac:.0%} of the press "
                           f"(< {check.fraction:.0%}; mean {mean:.1f} N)")
         return result
-    force = _col(columns, rows, f"{check.object}_force")
+    force = _object_peak(columns, rows, check.object)
     z = _col(columns, rows, f"{check.object}_z")
     if check.kind == "max_force":
         peak = float(force[w].max())
@@ -108,18 +130,20 @@ def active_arms(scenario) -> list[str]:
 
 def control_metrics(columns, rows, side: str) -> dict:
     """The paper's table for one arm: z tracking error, peak virtual normal force, and what
-    the paper could not measure: the true peak contact normal force at the hand and the
-    correlation of the two forces over the run."""
+    the paper could not measure: the true peak contact normal force at the hand (at the
+    plant's step: the peak column) and the correlation of the two forces over the run
+    (sampled)."""
     z_des = _col(columns, rows, f"{side}_des_z")
     z_act = _col(columns, rows, f"{side}_act_z")
     fv = _col(columns, rows, f"{side}_f_virtual_z")
     ft = _col(columns, rows, f"{side}_f_hand_z")
+    ft_peak = _hand_peak(columns, rows, side)
     err = np.abs(z_des - z_act)
     corr = float("nan")
     if np.std(fv) > 1e-9 and np.std(ft) > 1e-9:
         corr = float(np.corrcoef(fv, ft)[0, 1])
     return {"mean_abs_z_err": float(err.mean()), "max_abs_z_err": float(err.max()),
-            "max_virtual_force": float(np.abs(fv).max()), "max_contact_force": float(np.abs(ft).max()),
+            "max_virtual_force": float(np.abs(fv).max()), "max_contact_force": float(ft_peak.max()),
             "force_correlation": corr}
 
 

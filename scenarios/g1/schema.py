@@ -8,7 +8,9 @@ reach the controller through the camera image, the VLM and the databases (or `--
 
 Randomness (camera jitter, object placement, arm pose, lighting) is drawn from
 `numpy.random.default_rng(seed)` in `sample_instance`; the same seed gives the same
-instance.
+instance. A `perturbation` block (scenarios/g1/perturbation.py; `app.py run --perturb`)
+is a model error: `sample_instance` resolves it against the nominal instance (the plan's)
+into `Instance.perturbation`, and only the station's world is changed by it.
 """
 
 import copy
@@ -36,6 +38,13 @@ from common.validation import (
     vector,
 )
 from models.g1.config import G1StationConfig, default_posture, load_station_config
+from scenarios.g1.perturbation import (
+    OBSTACLE_NAME,
+    AppliedPerturbation,
+    Perturbation,
+    check_perturbation,
+    realize,
+)
 
 SCENARIO_DIR = REPO / "scenarios"
 
@@ -184,6 +193,10 @@ class Scenario:
     ground_truth: GroundTruth = field(default_factory=GroundTruth)
     # What success means for this scene, measured from the plant (evaluation only).
     outcomes: list[OutcomeCheck] = field(default_factory=list)
+    # Model errors the controller does not know about (scenarios/g1/perturbation.py):
+    # the plan is resolved against the unperturbed instance, the world is then changed.
+    # `app.py run --perturb` sets these fields over the file's.
+    perturbation: Perturbation = field(default_factory=Perturbation)
 
     def arm(self, side: str) -> ArmMotion:
         return {"left": self.left, "right": self.right}[side]
@@ -334,6 +347,7 @@ def check_values(s: Scenario, *, file: str) -> None:
         number(c.max_slip, file=file, field=f"{f}.max_slip", lo=0.0, hi=MAX_OFFSET, unit="m")
         if c.window:
             vector(c.window, 2, file=file, field=f"{f}.window", lo=-MAX_TIME, hi=MAX_TIME, unit="s")
+    check_perturbation(s.perturbation, file=file)
 
 
 
@@ -458,6 +472,8 @@ def validate(s: Scenario, path: Path) -> None:
     names = [o.name for o in s.objects]
     if len(set(names)) != len(names):
         raise UserError(f"{where}: objects: duplicate object name in {names}")
+    if OBSTACLE_NAME in names:
+        raise UserError(f"{where}: objects: the name {OBSTACLE_NAME!r} is reserved for perturbation.obstacle")
     frames = {"world", "table", "left_hand", "right_hand"}
     for i, o in enumerate(s.objects):
         if not o.name or not o.model:
@@ -516,6 +532,9 @@ class Instance:
     # Light intensity multiplier and direction (unit 3-vector, world frame, pointing down).
     light_intensity: float
     light_direction: tuple
+    # The scenario's perturbation for this instance (None: the world is the plan's).
+    # `object_offsets` stay the plan's; the station applies this to the world it builds.
+    perturbation: AppliedPerturbation | None = None
 
 
 
@@ -549,8 +568,34 @@ def sample_instance(scenario: Scenario, seed: int | None = None, *, nominal: boo
     d /= np.linalg.norm(d)
     check_reach(scenario, file=source, object_offsets=offsets, posture=posture, cfg=cfg,
                 seed=None if nominal else seed)
+    applied = None
+    p = scenario.perturbation
+    if p.any():
+        check_perturbation(p, file=source)
+        station = cfg if cfg is not None else load_station_config()
+        points = {}
+        if p.obstacle:
+            points = {side: pts for side, (_, pts) in waypoint_positions(
+                scenario, object_offsets=offsets, posture=posture, cfg=station).items()}
+        active = [side for side in ("right", "left") if scenario.arm(side).waypoints]
+        applied = realize(p, seed=seed, objects=scenario.objects, arm_points=points, active=active,
+                          table_top_z=float(station.table_xyz[2]))
     return Instance(scenario=scenario, seed=seed, object_offsets=offsets, initial_posture=posture,
-                    camera_offset=cam, light_intensity=intensity, light_direction=tuple(d))
+                    camera_offset=cam, light_intensity=intensity, light_direction=tuple(d),
+                    perturbation=applied)
+
+
+
+def with_perturbation(scenario: Scenario, options: list[str] | None) -> Scenario:
+    """A copy of `scenario` with `--perturb` options (scenarios/g1/perturbation.py:
+    parse_perturb_options) applied over its perturbation block; unchanged without options."""
+    from scenarios.g1.perturbation import parse_perturb_options
+
+    if not options:
+        return scenario
+    s = copy.deepcopy(scenario)
+    s.perturbation = parse_perturb_options(options, scenario.perturbation)
+    return s
 
 
 

@@ -5,7 +5,8 @@ The retrieval (two MiniLM embeddings and two FAISS searches, ~10-30 ms; with the
 perception model's closed label set passed as `labels`, the embeddings of those labels and
 their stage-2 queries are computed once in the constructor and a call costs the searches,
 well under 1 ms) runs only in unrestricted-update events, and only when the label changed:
-at initialization, and in a periodic check. The result is a small frozen
+at initialization, and in a periodic check (the pipeline checks at the perception
+model's retry period, so a label lands one check after it appears). The result is a small frozen
 `ControlParameters` kept in abstract state; the output port reads that state. The
 embedder and the indexes are members (the `Retriever`), never state.
 """
@@ -25,9 +26,10 @@ from rag.retrieval import Retriever
 
 log = logging.getLogger(__name__)
 
-# How often the label on the input is compared with the one last retrieved for [s]. A check
-# is a string comparison; retrieval itself runs only when the label changed. 10 Hz is below
-# the 50 Hz impedance loop and above any rate a VLM produces labels at.
+# Default of how often the label on the input is compared with the one last retrieved for
+# [s]. A check is a string comparison; retrieval itself runs only when the label changed.
+# The G1 pipeline passes the VLM classifier's retry period (0.02 s, the control rate)
+# instead, so the first label reaches the controller one check after it appears.
 LABEL_CHECK_PERIOD_S = 0.1
 
 
@@ -44,6 +46,14 @@ class RagSelector(LeafSystem):
 
     Input ``task_inference``: abstract `TaskInference` (label, confidence, ...). May be left
     unconnected; the output is then the safe fallback.
+
+    Until the first label arrives (the input holds its model value: label "" and source
+    "", what VlmClassifier outputs before its first classification), the output is the
+    ``pending`` parameters: not an abstention, a distinct "no label yet" state. The G1
+    pipeline passes `Retriever.pending_parameters` with each gripper held at its initial
+    finger angle and the most compliant gains, so a gripper that starts closed on a tool
+    does not open while perception answers; by default (``pending=None``) both grippers
+    are open.
 
     Output ``control_parameters``: abstract `ControlParameters` from state: per-arm K, D
     (paper scale) and gripper angle, the entry ids, cosine scores, stage-1 margin and
@@ -64,7 +74,7 @@ class RagSelector(LeafSystem):
     def __init__(self, *, retriever: Retriever, mode: str = "two_stage",
                  min_label_confidence: float = 0.0,
                  label_check_period: float = LABEL_CHECK_PERIOD_S, labels: Iterable[str] = (),
-                 name: str = "rag_selector"):
+                 pending: ControlParameters | None = None, name: str = "rag_selector"):
         """
         Args:
             retriever: the embedder + indexes over the two databases (rag.retrieval);
@@ -76,6 +86,8 @@ class RagSelector(LeafSystem):
             labels: the labels perception can produce (a question tree's leaves, a pinned
                 label): embedded once here (`Retriever.warm`); any other label is embedded
                 when it arrives. Both searches, the margins and the abstention run per label.
+            pending: the output before the first label (None: `retriever.pending_parameters()`,
+                most compliant gains, grippers open).
             name: system name.
         """
         super().__init__()
@@ -93,6 +105,9 @@ class RagSelector(LeafSystem):
                 log.debug("%s: label %r not precomputed: %s", name, label[:80], e)
         self._mode = mode
         self._min_confidence = float(min_label_confidence)
+        if pending is not None and not isinstance(pending, ControlParameters):
+            raise UserError(f"RagSelector: pending must be ControlParameters, got {type(pending).__name__}")
+        self._pending = pending if pending is not None else retriever.pending_parameters()
         self.set_name(name)
 
         self._task_port = self.DeclareAbstractInputPort(
@@ -100,8 +115,7 @@ class RagSelector(LeafSystem):
         # The key the parameters were retrieved for: (label, passed the confidence gate), or
         # None before the first retrieval.
         self._key_index = self.DeclareAbstractState(AbstractValue.Make(None))
-        self._params_index = self.DeclareAbstractState(AbstractValue.Make(
-            retriever.fallback_parameters(note="no retrieval yet")))
+        self._params_index = self.DeclareAbstractState(AbstractValue.Make(self._pending))
         self._params_port = self.DeclareStateOutputPort("control_parameters", self._params_index)
 
         self.DeclareInitializationUnrestrictedUpdateEvent(self._update)
@@ -144,9 +158,10 @@ class RagSelector(LeafSystem):
             return r.fallback_parameters(note=problem)
         if not task.label and not task.source:
             # The input's model value: perception has not produced a label yet (its first
-            # classification lands after the initialization events). Not a failure.
-            log.debug("%s: no label yet; safe fallback until perception answers", self.get_name())
-            return r.fallback_parameters(note="no label yet")
+            # classification lands after the initialization events). Not a failure and not
+            # an abstention: the pending parameters hold the grippers where they started.
+            log.debug("%s: no label yet; pending parameters until perception answers", self.get_name())
+            return self._pending
         if task.confidence < self._min_confidence:
             log.warning("%s: label %r has confidence %.2f < %.2f; using the safe fallback",
                         self.get_name(), task.label, task.confidence, self._min_confidence)

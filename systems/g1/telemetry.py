@@ -46,6 +46,16 @@ def contact_forces_by_body(results: ContactResults, geometry_to_body: dict) -> t
     return forces, peak
 
 
+def geometry_to_body_map(plant) -> dict:
+    """Collision geometry id -> body index of every body of `plant` (for
+    contact_forces_by_body: hydroelastic contacts name geometries, not bodies)."""
+    out = {}
+    for i in range(plant.num_bodies()):
+        for gid in plant.GetCollisionGeometriesForBody(plant.get_body(BodyIndex(i))):
+            out[gid] = i
+    return out
+
+
 class Telemetry(LeafSystem):
     """Samples the signals a user reads after a run.
 
@@ -64,6 +74,7 @@ class Telemetry(LeafSystem):
         - F_virtual_right
         - F_est_left
         - F_est_right
+        - contact_peaks
         output_ports:
         - telemetry
 
@@ -73,7 +84,12 @@ class Telemetry(LeafSystem):
     impedance law's virtual force (``*_f_virtual_*``) and the estimated external force
     (``*_f_est_*``); per tracked object the
     peak single-contact force magnitude on it (``*_force``), its position and its tilt
-    (angle between its z axis and the world's, degrees).
+    (angle between its z axis and the world's, degrees). These are the values at the
+    sample time. ``*_f_hand_peak`` (per arm: the largest |z| of the gripper's contact
+    force) and ``*_force_peak`` (per object: the largest single-contact force) are the
+    maxima at the plant's step over the interval since the previous sample, from
+    ContactPeaks on ``contact_peaks`` ([left, right, objects...]); unconnected, they
+    repeat the sampled values.
     """
 
     def __init__(self, *, plant, hand_bodies: dict[str, list], hand_frames: dict, objects: dict):
@@ -82,19 +98,15 @@ class Telemetry(LeafSystem):
         self._hand_frames = hand_frames
         self._hand_body_sets = {side: {int(b.index()) for b in hand_bodies[side]} for side in ARMS}
         self._objects = {name: int(body.index()) for name, body in objects.items()}
-        self._geometry_to_body = {}
-        for i in range(plant.num_bodies()):
-            body = plant.get_body(BodyIndex(i))
-            for gid in plant.GetCollisionGeometriesForBody(body):
-                self._geometry_to_body[gid] = i
+        self._geometry_to_body = geometry_to_body_map(plant)
         self._columns = []
         for side in ARMS:
             for kind in ("des", "cmd", "act"):
                 self._columns += [f"{side}_{kind}_{a}" for a in "xyz"]
-            self._columns += [f"{side}_f_hand_{a}" for a in "xyz"] + [f"{side}_finger"]
+            self._columns += [f"{side}_f_hand_{a}" for a in "xyz"] + [f"{side}_finger", f"{side}_f_hand_peak"]
             self._columns += [f"{side}_f_virtual_{a}" for a in "xyz"] + [f"{side}_f_est_{a}" for a in "xyz"]
         for name in self._objects:
-            self._columns += [f"{name}_force", f"{name}_x", f"{name}_y", f"{name}_z", f"{name}_tilt"]
+            self._columns += [f"{name}_force", f"{name}_force_peak", f"{name}_x", f"{name}_y", f"{name}_z", f"{name}_tilt"]
 
         self._poses = self.DeclareAbstractInputPort("body_poses", Value([RigidTransform()]))
         self._contacts = self.DeclareAbstractInputPort("contact_results", Value(ContactResults()))
@@ -103,6 +115,7 @@ class Telemetry(LeafSystem):
         self._gripper_state = self.DeclareVectorInputPort("gripper_state", 2)
         self._virtual = {s: self.DeclareVectorInputPort(f"F_virtual_{s}", 3) for s in ARMS}
         self._estimate = {s: self.DeclareVectorInputPort(f"F_est_{s}", 3) for s in ARMS}
+        self._peaks = self.DeclareVectorInputPort("contact_peaks", len(ARMS) + len(self._objects))
         self.DeclareVectorOutputPort("telemetry", len(self._columns), self._calc)
 
     def columns(self) -> list[str]:
@@ -112,6 +125,7 @@ class Telemetry(LeafSystem):
         poses = self._poses.Eval(context)
         forces, peak = contact_forces_by_body(self._contacts.Eval(context), self._geometry_to_body)
         fingers = self._gripper_state.Eval(context)
+        peaks = self._peaks.Eval(context) if self._peaks.HasValue(context) else None
         row = []
         for i, side in enumerate(ARMS):
             body, X_BH = self._hand_frames[side]
@@ -120,10 +134,11 @@ class Telemetry(LeafSystem):
             row += list(self._compliant[side].Eval(context).translation())
             row += list(X_WH.translation())
             f_hand = sum((forces[b] for b in self._hand_body_sets[side] if b in forces), np.zeros(3))
-            row += list(f_hand) + [fingers[i]]
+            row += list(f_hand) + [fingers[i], abs(f_hand[2]) if peaks is None else peaks[i]]
             row += list(self._virtual[side].Eval(context)) + list(self._estimate[side].Eval(context))
-        for name, b in self._objects.items():
+        for j, (name, b) in enumerate(self._objects.items()):
             z_axis = poses[b].rotation().matrix()[:, 2]
             tilt = float(np.degrees(np.arccos(np.clip(z_axis[2], -1.0, 1.0))))
-            row += [peak.get(b, 0.0), *poses[b].translation(), tilt]
+            sampled = peak.get(b, 0.0)
+            row += [sampled, sampled if peaks is None else peaks[len(ARMS) + j], *poses[b].translation(), tilt]
         output.SetFromVector(row)

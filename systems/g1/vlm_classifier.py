@@ -40,8 +40,9 @@ class VlmClassifier(LeafSystem):
     task labels, or "" when the tree ends in ``unknown``), confidence (product of the answer
     probabilities on the path; 0 for ``unknown``), the trace of (question, answer,
     probability), the latency of the classification and the backend's name as source.
-    Before the first classification it holds label "" and confidence 0 (RagSelector's
-    safe fallback).
+    Before the first classification it holds label "", confidence 0 and source ""
+    (RagSelector's pending state: grippers held where they started, not its abstention
+    fallback; an ``unknown`` answer has the backend as source and does abstain).
 
     Events: an initialization unrestricted update classifies the image once; with
     ``period`` set, a periodic unrestricted update (offset ``period``) classifies again.
@@ -51,7 +52,9 @@ class VlmClassifier(LeafSystem):
     the label arrives at t = retry_period (an `RgbdSensor`, which renders on demand, gives
     it at initialization). A forced unrestricted update classifies (for stepping without a
     Simulator). While the input is unconnected or holds an empty image, the state keeps
-    label "" and confidence 0 (RagSelector's safe fallback), logged at DEBUG.
+    label "" and confidence 0 (RagSelector's pending state), logged at DEBUG. RagSelector
+    in the G1 pipeline checks its input every ``retry_period`` (`retry_period` property),
+    so the first label reaches the controller one check after it lands.
     """
 
     def __init__(self, *, classifier, period: float | None = None, retry_period: float = 0.02,
@@ -71,6 +74,7 @@ class VlmClassifier(LeafSystem):
         if not (retry_period > 0.0):
             raise UserError(f"VlmClassifier: retry_period must be positive, got {retry_period!r}")
         self._classifier = classifier
+        self._retry_period = float(retry_period)
         self.set_name(name)
         self._image_port = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U()))
         # Before the first classification: no label and no source ("not classified yet",
@@ -97,6 +101,11 @@ class VlmClassifier(LeafSystem):
     @property
     def classifier(self):
         return self._classifier
+
+    @property
+    def retry_period(self) -> float:
+        """Seconds between tries until the first classification (when a label can appear)."""
+        return self._retry_period
 
     def _retry(self, context, state):
         if context.get_abstract_state(self._done_index).get_value():
