@@ -36,9 +36,11 @@ from common.validation import one_line
 COMMAND_MODULES = [
     "diagrams.cli",
     "diagrams.g1.cli",
+    "diagrams.g1.calibrate",
     "rag.cli",
     "vlm.cli",
     "diagrams.fetch.cli",
+    "diagrams.evaluate",
 ]
 
 LOG_DIR = REPO / "out" / "logs"

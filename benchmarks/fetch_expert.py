@@ -6,8 +6,9 @@ over N episodes of a split (default: 100 test episodes) and the real-time factor
         [--scenario scenarios/fetch/pick_place.yaml] [--out out/bench_fetch] [--jobs 1]
     python benchmarks/fetch_expert.py --seeds 900052 900073   # just these episodes
 
-Each episode is a fresh home (seeded). Prints a Markdown table (the README quotes it) and
-writes per-episode summaries to OUT/episodes.jsonl and the table to OUT/table.md. Long:
+Each episode is a fresh home (seeded), run through `app.py eval`'s runner (process pool,
+or Ray with --ray). Prints a Markdown table (the README quotes it) and writes the eval
+report (one row per episode) to OUT/report.json and the table to OUT/table.md. Long:
 about one minute of wall time per episode on one core; use --episodes to bound it.
 """
 from __future__ import annotations
@@ -17,41 +18,19 @@ import sys
 import time
 from pathlib import Path
 
-from common.jsonio import dumps
 from common.paths import REPO as ROOT
-
-
-def run_one(seed: int, scenario_path: str) -> dict:
-    from diagrams.fetch.run import run_episode
-    from scenarios.fetch.homes import make_episode
-    from scenarios.fetch.schema import load_scenario
-
-    scenario = load_scenario(scenario_path)
-    scenario.seed = seed
-    if scenario.layout != "generated":
-        raise SystemExit(f"{scenario_path}: the benchmark needs layout: generated")
-    episode = make_episode(seed, num_objects=None if scenario.num_objects < 0 else scenario.num_objects)
-    try:
-        s = run_episode(episode=episode, scenario=scenario)
-    except Exception as e:  # an episode that crashes counts as a failure, the benchmark goes on
-        s = {"seed": seed, "success_strict": False, "success_lenient": False,
-             "stages": {"at_object": False, "holding": False, "at_goal": False, "placed": False},
-             "dead_loop": False, "steps": 0, "sim_time": 0.0, "wall_time": 0.0, "cpu_time": 0.0,
-             "error": f"{type(e).__name__}: {e}"}
-    s.pop("history", None)
-    return s
 
 
 def table(rows: list[dict]) -> str:
     n = len(rows)
     if n == 0:
         return "no episodes"
-    rate = lambda key: sum(1 for r in rows if r[key]) / n
-    stage = lambda key: sum(1 for r in rows if r["stages"][key]) / n
-    sim = sum(r["sim_time"] for r in rows)
-    wall = sum(r["wall_time"] for r in rows)
-    cpu = sum(r.get("cpu_time", 0.0) for r in rows)
-    steps = sum(r["steps"] for r in rows) / n
+    rate = lambda key: sum(1 for r in rows if r.get(key)) / n
+    stage = lambda key: sum(1 for r in rows if r.get("stages", {}).get(key)) / n
+    sim = sum(r.get("sim_time", 0.0) for r in rows)
+    wall = sum(r["timing"].get("wall_time", 0.0) for r in rows)
+    cpu = sum(r["timing"].get("cpu_time", 0.0) for r in rows)
+    steps = sum(r.get("steps", 0) for r in rows) / n
     lines = [
         "| metric | value |", "| --- | --- |",
         f"| episodes | {n} |",
@@ -61,8 +40,8 @@ def table(rows: list[dict]) -> str:
         f"| stage: holding | {100 * stage('holding'):.1f} % |",
         f"| stage: at goal | {100 * stage('at_goal'):.1f} % |",
         f"| stage: placed | {100 * stage('placed'):.1f} % |",
-        f"| dead loops | {sum(1 for r in rows if r['dead_loop'])} |",
-        f"| crashed episodes | {sum(1 for r in rows if r.get('error'))} |",
+        f"| dead loops | {sum(1 for r in rows if r.get('dead_loop'))} |",
+        f"| crashed episodes | {sum(1 for r in rows if r.get('error') or r.get('runner_error'))} |",
         f"| mean decisions per episode | {steps:.1f} |",
         f"| mean simulated time per episode | {sim / n:.1f} s |",
         f"| real-time factor (simulated / wall time) | {sim / wall:.2f} |" if wall > 0 else "| real-time factor | n/a |",
@@ -80,34 +59,25 @@ def main(argv=None) -> int:
                     help="run exactly these episode seeds (instead of --episodes / --split / --offset)")
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "fetch" / "pick_place.yaml"))
     ap.add_argument("--out", default=str(ROOT / "out" / "bench_fetch"))
-    ap.add_argument("--jobs", type=int, default=1, help="parallel processes (the machine is shared: keep 1-2)")
+    ap.add_argument("--jobs", type=int, default=1, help="parallel workers of app.py eval's runner")
+    ap.add_argument("--ray", metavar="ADDRESS|local", help="run on Ray instead of the process pool")
+    ap.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/report.json")
     args = ap.parse_args(argv)
 
+    from common.evaluation import evaluate
+    from diagrams.evaluate import describe, run_spec, spec_fetch
     from scenarios.fetch.homes import split_seeds
 
     seeds = args.seeds if args.seeds else split_seeds(args.split, args.episodes, offset=args.offset)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    rows: list[dict] = []
     t0 = time.time()
-    with open(out / "episodes.jsonl", "w") as fh:
-        if args.jobs > 1:
-            from concurrent.futures import ProcessPoolExecutor
-
-            with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-                for r in pool.map(run_one, seeds, [args.scenario] * len(seeds)):
-                    rows.append(r)
-                    fh.write(dumps(r) + "\n"); fh.flush()
-                    print(f"seed {r['seed']}: strict={r['success_strict']} steps={r['steps']} {r.get('error', '')}", flush=True)
-        else:
-            for seed in seeds:
-                r = run_one(seed, args.scenario)
-                rows.append(r)
-                fh.write(dumps(r) + "\n"); fh.flush()
-                print(f"seed {seed}: strict={r['success_strict']} lenient={r['success_lenient']} "
-                      f"steps={r['steps']} sim={r['sim_time']:.1f}s wall={r['wall_time']:.1f}s "
-                      f"cpu={r.get('cpu_time', 0):.1f}s {r.get('error', '')}",
-                      flush=True)
+    specs = [spec_fetch(args.scenario, seed, agent="expert") for seed in seeds]
+    report = evaluate(specs, run_spec, workers=args.jobs, engine="ray" if args.ray else "process",
+                      ray_address=args.ray or "local", out=out / "report.json", resume=args.resume,
+                      command=["benchmarks/fetch_expert.py", *(argv if argv is not None else sys.argv[1:])],
+                      describe=describe)
+    rows = report["runs"]
     md = table(rows)
     (out / "table.md").write_text(md + "\n")
     print(md)

@@ -1,133 +1,175 @@
 #!/usr/bin/env python3
-"""The HumanoidVLM control table on the simulated G1, against a fixed-gain baseline.
+"""The HumanoidVLM control table on the simulated G1, and what variable impedance buys when
+the plan is wrong.
 
-For each scene the task label is pinned to the scene's ground-truth label (this table
-evaluates control, not perception), retrieval picks K, D and the gripper angle from the
-databases, and the run is measured from the plant. Each row runs twice: with the task's
-validated gains (`success`) and with one fixed hand-tuned K, D shared by all tasks on the
-active arms, same gripper angle (`baseline_success`).
+Every scene runs with its task label pinned to the ground truth (this evaluates control,
+not perception) under three gain settings on the active arms:
+  retrieved  the database's gains for the task (what the paper's pipeline uses)
+  stiff      one fixed hand-tuned K, D for every task (--stiff, default K = 10, D = 3)
+  soft       one fixed compliant K, D for every task (--soft, default K = 1, D = 0.5)
+and five conditions the controller does not know about (scenarios/g1 `perturbation`):
+  nominal    the plan matches the world
+  higher     the table and everything on it 2 cm higher than the plan assumes
+  lower      2 cm lower
+  shifted    the task objects 3 cm away from where the plan reaches (seeded direction)
+  obstacle   an unexpected compliant foam block in the hand's path
+Seeds: the scenario's seed + 0 .. N-1 (randomized placement, arm pose, camera, light).
+All runs go through `app.py eval`'s runner (process pool or Ray); the eval report is
+kept in --out (resumable with --resume).
 
-    python benchmarks/g1_control.py [--seeds 1] [--baseline 10,3] [--out FILE.json]
+    python benchmarks/g1_control.py [--seeds 5] [--workers 2] [--ray local] [--conditions nominal,higher]
+        [--out out/bench/g1_control.json] [--resume]
 """
 from __future__ import annotations
 
 import argparse
 import statistics
 import sys
-from dataclasses import replace
 from pathlib import Path
 
-from common.jsonio import write_json
-from diagrams.g1.run import run_instance
-from diagrams.g1.pipeline import ParameterSource
+from common.evaluation import evaluate
+from diagrams.evaluate import describe, run_spec, spec_g1
 from scenarios.g1.outcomes import active_arms
-from scenarios.g1.schema import load_scenario, sample_instance
+from scenarios.g1.schema import load_scenario
 
-# The paper's six representative rows (Kz [its N/m scale], Dz [its N s/m scale]); its
-# abstract summarises the z tracking errors as "typically within 1-3.5 cm".
-PAPER_ROWS = [
+# (task, scenario, arm, paper Kz, paper Dz): the paper's six representative rows, then ours.
+ROWS = [
     ("follow surface", "g1/follow_surface", "right", 3.0, 2.0),
     ("apply pressure", "g1/apply_pressure", "right", 5.0, 3.0),
     ("dual placement", "g1/dual_placement", "right", 2.0, 1.0),
     ("dual placement", "g1/dual_placement", "left", 6.0, 1.5),
     ("tool interaction", "g1/tool_interaction", "right", 2.0, 1.5),
     ("grasp from table", "g1/grasp_lift", "right", 4.0, 1.5),
+    ("wipe table", "g1/wipe_table", "right", None, None),
+    ("lift paper cup", "g1/lift_paper_cup", "left", None, None),
+    ("pick tomato", "g1/pick_tomato", "right", None, None),
+    ("lift plush toy", "g1/lift_plush_toy", "left", None, None),
 ]
-# Our three further scenes (not in the paper's table).
-EXTRA_ROWS = [
-    ("wipe table", "g1/wipe_table", "right"),
-    ("lift paper cup", "g1/lift_paper_cup", "left"),
-    ("pick tomato", "g1/pick_tomato", "right"),
-    ("lift plush toy", "g1/lift_plush_toy", "left"),
-]
+CONDITIONS = {"nominal": [], "higher": ["height=0.02"], "lower": ["height=-0.02"], "shifted": ["shift=0.03"],
+              "obstacle": ["obstacle"]}
+SETTINGS = ("retrieved", "stiff", "soft")
 
 
-def fixed_gains(K: float, D: float, arms: list[str]):
-    def pins(p):
-        for side in arms:
-            arm = replace(p.arm(side), K=(K, K, K), D=(D, D, D))
-            p = replace(p, **{side: arm})
-        return replace(p, note=p.note + f"; baseline K={K} D={D} on {', '.join(arms)}")
-    return pins
+def fixed(K: float, D: float, arms: list[str]) -> list[str]:
+    return [f"{side}:{K:g},{D:g}" for side in arms]
 
 
-def run(name: str, seed: int, source: ParameterSource) -> dict:
-    scenario = load_scenario(name)
-    return run_instance(sample_instance(scenario, seed), source=source, name=name).summary
+def med(values) -> float:
+    values = [v for v in values if v is not None]
+    return statistics.median(values) if values else float("nan")
 
 
-def failure(summary: dict) -> str:
-    if summary["status"] != "ok":
-        return summary.get("error", "run failed")
-    return "; ".join(f"{c.get('object') or c.get('arm')}: {c['reason']}" for c in summary["outcomes"] if not c["passed"])
+def failure(row: dict) -> str:
+    if row.get("runner_error"):
+        return row["runner_error"]
+    if row.get("status") != "ok":
+        return row.get("error", "run failed")
+    return "; ".join(f"{c.get('object') or c.get('arm')}: {c['reason']}" for c in row.get("outcomes", [])
+                     if not c["passed"])
 
 
-def first_failure(runs: list[dict]) -> str:
-    """The reason of the first failed run (seed order), with its seed; "" if all passed."""
-    for r in runs:
-        reason = failure(r)
-        if reason:
-            return f"seed {r['seed']}: {reason}"
-    return ""
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=5, help="seeds per cell (default %(default)s)")
+    ap.add_argument("--stiff", default="10,3", help="K,D of the stiff fixed setting (default %(default)s)")
+    ap.add_argument("--soft", default="1,0.5", help="K,D of the soft fixed setting (default %(default)s)")
+    ap.add_argument("--conditions", default=",".join(CONDITIONS), help="subset of " + ", ".join(CONDITIONS))
+    ap.add_argument("--scenarios", help="comma-separated subset, e.g. g1/grasp_lift,g1/wipe_table")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--ray", metavar="ADDRESS|local")
+    ap.add_argument("--out", type=Path, default=Path("out/bench/g1_control.json"), help="the eval report")
+    ap.add_argument("--resume", action="store_true")
+    args = ap.parse_args(argv)
+    stiff = tuple(float(x) for x in args.stiff.split(","))
+    soft = tuple(float(x) for x in args.soft.split(","))
+    conditions = [c for c in args.conditions.split(",") if c]
+    unknown = [c for c in conditions if c not in CONDITIONS]
+    if unknown:
+        raise SystemExit(f"--conditions: unknown {', '.join(unknown)}; known: {', '.join(CONDITIONS)}")
+    names = list(dict.fromkeys(n for _, n, *_ in ROWS))
+    if args.scenarios:
+        names = [n for n in names if n in args.scenarios.split(",")]
 
+    specs, cell = [], {}
+    for name in names:
+        scenario = load_scenario(name)
+        arms = active_arms(scenario)
+        for setting in SETTINGS:
+            gains = {"retrieved": None, "stiff": fixed(*stiff, arms), "soft": fixed(*soft, arms)}[setting]
+            for condition in conditions:
+                for k in range(args.seeds):
+                    spec = spec_g1(name, scenario.seed + k, pin_label=True, gains=gains, perturb=CONDITIONS[condition])
+                    specs.append(spec)
+                    cell.setdefault((name, setting, condition), []).append(len(specs) - 1)
+    print(f"{len(specs)} runs: {len(names)} scenes x {len(SETTINGS)} settings x {len(conditions)} conditions x "
+          f"{args.seeds} seeds; stiff K={stiff[0]:g} D={stiff[1]:g}, soft K={soft[0]:g} D={soft[1]:g}", flush=True)
+    report = evaluate(specs, run_spec, workers=args.workers, engine="ray" if args.ray else "process",
+                      ray_address=args.ray or "local", out=args.out, resume=args.resume,
+                      command=["benchmarks/g1_control.py", *(argv if argv is not None else sys.argv[1:])],
+                      describe=describe)
+    runs = {i: r for i, r in enumerate(report["runs"])}
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=1, help="seeds per row (the scenario's seed, then +1, ...)")
-    parser.add_argument("--baseline", default="10,3", help="fixed K,D (paper scale) of the baseline")
-    parser.add_argument("--out", type=Path)
-    args = parser.parse_args()
-    K_b, D_b = (float(x) for x in args.baseline.split(","))
+    def rows_of(name, setting, condition):
+        return [runs[i] for i in cell[(name, setting, condition)]]
 
-    cache: dict = {}
+    def ok(rs):
+        return f"{sum(bool(r.get('success')) for r in rs)}/{len(rs)}"
 
-    def summaries(name: str, baseline: bool) -> list[dict]:
-        key = (name, baseline)
-        if key not in cache:
-            scenario = load_scenario(name)
-            label = scenario.ground_truth.task_label
-            pins = fixed_gains(K_b, D_b, active_arms(scenario)) if baseline else None
-            cache[key] = [run(name, scenario.seed + k, ParameterSource(label=label, pins=pins))
-                          for k in range(args.seeds)]
-        return cache[key]
+    def arm_med(rs, arm, key):
+        return med(r.get("arms", {}).get(arm, {}).get(key) for r in rs)
 
-    rows = []
-    table = [(t, n, a, kz, dz, "paper") for t, n, a, kz, dz in PAPER_ROWS] + \
-            [(t, n, a, None, None, "ours") for t, n, a in EXTRA_ROWS]
-    print(f"baseline: K = {K_b:g}, D = {D_b:g} (paper scale) on every task; seeds per row: {args.seeds}")
-    print("| task | arm | Kz | Dz | paper Kz/Dz | mean abs z err [cm] | max abs z err [cm] | max virtual normal force [N] "
-          "| true peak contact normal force [N] | corr(virtual, true) | success | baseline max contact [N] "
-          "| baseline_success | baseline failure |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for task, name, arm, kz_paper, dz_paper, origin in table:
-        ours = summaries(name, False)
-        base = summaries(name, True)
-        cp = ours[0]["control_parameters"][arm]
-        med = lambda runs, key: statistics.median(r["arms"][arm][key] for r in runs)  # noqa: E731
-        row = {
-            "task": task, "scenario": name, "arm": arm, "origin": origin,
-            "Kz": cp["K"][2], "Dz": cp["D"][2], "paper_Kz": kz_paper, "paper_Dz": dz_paper,
-            "mean_abs_z_err": med(ours, "mean_abs_z_err"), "max_abs_z_err": med(ours, "max_abs_z_err"),
-            "max_virtual_force": med(ours, "max_virtual_force"), "max_contact_force": med(ours, "max_contact_force"),
-            "force_correlation": med(ours, "force_correlation"),
-            "success": sum(r["success"] for r in ours) / len(ours),
-            "baseline_K": K_b, "baseline_D": D_b,
-            "baseline_max_contact_force": med(base, "max_contact_force"),
-            "baseline_max_virtual_force": med(base, "max_virtual_force"),
-            "baseline_success": sum(r["success"] for r in base) / len(base),
-            "failure": first_failure(ours), "baseline_failure": first_failure(base),
-        }
-        rows.append(row)
-        paper = f"{kz_paper:g}/{dz_paper:g}" if kz_paper is not None else "-"
-        print(f"| {task} | {arm[0].upper()} | {row['Kz']:g} | {row['Dz']:g} | {paper} | {row['mean_abs_z_err'] * 100:.2f} | "
-              f"{row['max_abs_z_err'] * 100:.2f} | {row['max_virtual_force']:.2f} | {row['max_contact_force']:.2f} | "
-              f"{row['force_correlation']:.2f} | {row['success']:.0%} | {row['baseline_max_contact_force']:.2f} | "
-              f"{row['baseline_success']:.0%} | {row['baseline_failure'] or '-'} |", flush=True)
-    for r in rows:
-        if r["failure"]:
-            print(f"note: {r['task']} ({r['arm']}) with validated gains failed: {r['failure']}")
-    if args.out:
-        write_json(args.out, {"baseline": {"K": K_b, "D": D_b}, "seeds": args.seeds, "rows": rows})
+    if "nominal" in conditions:
+        print("\n### Nominal (the paper's table)\n")
+        print("| task (arm) | Kz / Dz (paper) | mean \\|z err\\| [cm] | max \\|z err\\| [cm] | max virtual normal force [N] "
+              "| true peak contact normal force [N] | corr(virtual, true) | checks met | "
+              f"stiff K={stiff[0]:g}, D={stiff[1]:g} | soft K={soft[0]:g}, D={soft[1]:g} |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for task, name, arm, kz, dz in ROWS:
+            if name not in names:
+                continue
+            rs = rows_of(name, "retrieved", "nominal")
+            cp = rs[0].get("control_parameters", {}).get(arm, {})
+            K, D = (cp.get("K") or [float("nan")] * 3)[2], (cp.get("D") or [float("nan")] * 3)[2]
+            paper = f"{K:g} / {D:g}" + (f" ({kz:g} / {dz:g})" if kz is not None else " (ours)")
+            extra = []
+            for setting in ("stiff", "soft"):
+                b = rows_of(name, setting, "nominal")
+                bad = next((f"seed {r['seed']}: {failure(r)}" for r in b if failure(r)), "")
+                extra.append(f"{ok(b)}" + (f": {bad}" if bad else f" (peak {arm_med(b, arm, 'max_contact_force'):.1f} N)"))
+            print(f"| {task} ({arm[0].upper()}) | {paper} | {arm_med(rs, arm, 'mean_abs_z_err') * 100:.2f} | "
+                  f"{arm_med(rs, arm, 'max_abs_z_err') * 100:.2f} | {arm_med(rs, arm, 'max_virtual_force'):.2f} | "
+                  f"{arm_med(rs, arm, 'max_contact_force'):.2f} | {arm_med(rs, arm, 'force_correlation'):.2f} | "
+                  f"{ok(rs)} | {extra[0]} | {extra[1]} |")
+
+    print("\n### Under model error (the plan is wrong): checks met, median peak true contact force [N], "
+          "median peak virtual force [N]\n")
+    print("| task | condition | " + " | ".join(SETTINGS) + " |")
+    print("|---|---|" + "---|" * len(SETTINGS))
+    totals = {(s, c): [0, 0] for s in SETTINGS for c in conditions}
+    for name in names:
+        arm = active_arms(load_scenario(name))[0]
+        for condition in conditions:
+            cells = []
+            for setting in SETTINGS:
+                rs = rows_of(name, setting, condition)
+                n_ok = sum(bool(r.get("success")) for r in rs)
+                totals[(setting, condition)][0] += n_ok
+                totals[(setting, condition)][1] += len(rs)
+                cells.append(f"{n_ok}/{len(rs)} · {arm_med(rs, arm, 'max_contact_force'):.1f} · "
+                             f"{arm_med(rs, arm, 'max_virtual_force'):.1f}")
+            print(f"| {name.removeprefix('g1/')} | {condition} | " + " | ".join(cells) + " |")
+    print("\n| condition | " + " | ".join(SETTINGS) + " |")
+    print("|---|" + "---|" * len(SETTINGS))
+    for condition in conditions:
+        print(f"| {condition} | " + " | ".join(f"{totals[(s, condition)][0]}/{totals[(s, condition)][1]}"
+                                               for s in SETTINGS) + " |")
+    print("| all | " + " | ".join(f"{sum(totals[(s, c)][0] for c in conditions)}/"
+                                 f"{sum(totals[(s, c)][1] for c in conditions)}" for s in SETTINGS) + " |")
+    failures = [(r["scenario"], r["seed"], failure(r)) for r in report["runs"] if r.get("runner_error")]
+    for name, seed, why in failures:
+        print(f"note: {name} seed {seed} raised: {why}")
+    print(f"\n{len(report['runs'])} runs in {report['wall_time'] / 60:.1f} min on {report['engine']} x "
+          f"{report['workers']}; report {args.out}")
     return 0
 
 

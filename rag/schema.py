@@ -482,3 +482,27 @@ def most_compliant(impedance: Database) -> FallbackGains:
         raise UserError(f"{impedance.path}: empty database (no entries)")
     _, _, entry_id, arm, gains = min(candidates, key=lambda c: c[:4])
     return FallbackGains(gains=gains, origin=f"{entry_id}/{arm}")
+
+
+def format_database(data) -> str:
+    """The text of a database file in the shipped files' layout (2-space indent; lists of
+    scalars and objects of number lists on one line), so that a program's edit (app.py
+    calibrate) changes only the lines it means to."""
+    import json
+
+    def fmt(v, ind: int) -> str:
+        sp = "  " * ind
+        if isinstance(v, dict):
+            if v and all(isinstance(x, list) and all(isinstance(y, (int, float)) for y in x) for x in v.values()):
+                return "{" + ", ".join(f"{json.dumps(k)}: {fmt(x, 0)}" for k, x in v.items()) + "}"
+            if not v:
+                return "{}"
+            return "{\n" + ",\n".join(f"{sp}  {json.dumps(k, ensure_ascii=False)}: {fmt(x, ind + 1)}"
+                                      for k, x in v.items()) + "\n" + sp + "}"
+        if isinstance(v, list):
+            if all(not isinstance(x, (dict, list)) for x in v):
+                return "[" + ", ".join(json.dumps(x, ensure_ascii=False) for x in v) + "]"
+            return "[\n" + ",\n".join(f"{sp}  {fmt(x, ind + 1)}" for x in v) + "\n" + sp + "]"
+        return json.dumps(v, ensure_ascii=False, allow_nan=False)
+
+    return fmt(data, 0) + "\n"

@@ -46,7 +46,7 @@ def test_options_of_the_other_robot_are_an_error(argv, words, capsys):
     (["run", "fetch/pick_place", "--max-steps", "0"], "--max-steps"),
     (["run", "fetch/pick_place", "--max-steps", "-1"], "--max-steps"),
     (["render", "g1/grasp_lift", "--seed", "-3", "--out", "x.png"], "--seed"),
-    (["calibrate", "g1/grasp_lift", "--seeds", "0"], "--seeds"),
+    (["calibrate", "g1/grasp_lift", "--seeds", "5:5"], "--seeds"),
     (["calibrate", "g1/grasp_lift", "--k-scales", "1,nan"], "--k-scales"),
     (["export-owmm", "--split", "test", "--offset", "-5", "--out", "unused"], "--offset"),
     (["export-owmm", "--split", "test", "--episodes", "0", "--out", "unused"], "--episodes"),

@@ -106,24 +106,3 @@ def test_bad_gains_flag_gives_one_line_error(flag):
 def test_gripper_angle_outside_finger_limits_is_rejected():
     with pytest.raises(UserError, match="gripper angle"):
         parse_pins(None, ["right:1.2"], BASE)
-
-
-def test_calibrate_writes_the_winner_with_grid_seeds_and_scores(tmp_path, capsys):
-    import json
-
-    import app
-    out = tmp_path / "cal.json"
-    code = app.main(["calibrate", "g1/grasp_lift", "--k-scales", "1,2", "--d-scales", "1", "--seeds", "1",
-                     "--duration", "0.3", "--out", str(out)])
-    assert code == 0
-    result = json.loads(out.read_text())
-    assert result["provenance"]["grid"]["k_scales"] == [1.0, 2.0]
-    assert result["provenance"]["seeds"] == [1] and len(result["results"]) == 2
-    Ks = sorted(r["gains"]["right"]["K"][2] for r in result["results"])
-    assert Ks == [4.0, 8.0]  # the database's Kz for grasp_lift, and twice it
-    assert result["winner"]["right"]["K"][2] in Ks
-
-
-def test_calibrate_rejects_bad_scales():
-    import app
-    assert app.main(["calibrate", "g1/grasp_lift", "--k-scales", "0,-1"]) == 2

@@ -1,85 +1,235 @@
-"""Gains by simulated experiment: sweep K, D around the database's (the paper's) values,
-score each setting by the plant-measured outcomes over several seeds, keep the winner
-with its provenance. This automates what the paper did by hand on the real robot.
+"""Gains by simulated experiment: sweep K, D around a database entry's values, score each
+setting by the plant-measured outcomes over several seeds (through `app.py eval`'s runner,
+on a process pool or Ray), and write the winner into the database with its provenance.
+This automates what the paper did by hand on the real robot.
 
 Ranking (documented, deterministic): highest success rate over the seeds; ties broken by
-the smallest median peak true contact normal force at the hand (the gentlest setting that
-still succeeds), then by the smallest median mean |z error|.
+the smallest median peak true contact normal force at the hand (plant rate: the gentlest
+setting that still succeeds), then by the smallest median mean |z error|, then by the
+setting closest to the entry's own values (scale 1, 1).
+
+Writing (`write_database`): an entry whose provenance is the paper's table keeps the
+paper's values unless the sweep shows they fail (their success rate is below the
+winner's); the sweep's scores are recorded in either case (`provenance.simulated_sweep`).
+Any other entry (assumed, or swept before) takes the winner, `provenance.source` becomes
+"simulated sweep".
 """
 from __future__ import annotations
 
+import datetime
 import itertools
+import json
 import logging
+import math
 import statistics
-from dataclasses import replace
 from pathlib import Path
 
 from common.envelope import D_MAX, K_MAX
-from common.jsonio import write_json
-from diagrams.g1.pipeline import ParameterSource
-from diagrams.g1.run import run_instance
+from common.errors import UserError
+from common.evaluation import evaluate
+from common.jsonio import to_jsonable, write_json
+from diagrams.evaluate import run_spec, spec_g1
 from scenarios.g1.outcomes import active_arms
-from scenarios.g1.schema import load_scenario, sample_instance, with_overrides
 
 log = logging.getLogger(__name__)
 
-
-def scaled_pins(k_scale: float, d_scale: float, arms: list[str]):
-    """Multiplies the retrieved K and D of `arms` (keeps a bimanual task's asymmetry)."""
-    def pins(p):
-        for side in arms:
-            a = p.arm(side)
-            a = replace(a, K=tuple(min(K_MAX, k * k_scale) for k in a.K),
-                        D=tuple(min(D_MAX, d * d_scale) for d in a.D))
-            p = replace(p, **{side: a})
-        return p
-    return pins
+RANKING = ("success rate, then smallest median peak true contact force (plant rate), then smallest "
+           "median mean |z error|, then closest to the entry's values")
 
 
-def calibrate(name: str, *, k_scales, d_scales, seeds: int, duration: float | None = None,
-              progress=print, scenario=None) -> dict:
-    """Sweeps K, D scales on scenario `name` (g1/NAME; or `scenario`, already loaded, e.g.
-    from a user's file, with `name` its label in the results)."""
-    scenario = scenario if scenario is not None else load_scenario(name)
-    if duration is not None:
-        scenario = with_overrides(scenario, duration=duration)
-    arms = active_arms(scenario)
-    label = scenario.ground_truth.task_label
-    results = []
-    for k_scale, d_scale in itertools.product(k_scales, d_scales):
-        runs = []
-        for k in range(seeds):
-            source = ParameterSource(label=label, pins=scaled_pins(k_scale, d_scale, arms))
-            s = run_instance(sample_instance(scenario, scenario.seed + k), source=source, name=name).summary
-            runs.append(s)
-        gains = {side: {"K": runs[0]["control_parameters"][side]["K"], "D": runs[0]["control_parameters"][side]["D"]}
-                 for side in arms}
-        entry = {
-            "k_scale": k_scale, "d_scale": d_scale, "gains": gains,
-            "success_rate": sum(r["success"] for r in runs) / len(runs),
-            "max_contact_force": statistics.median(r.get("max_contact_force", float("nan")) for r in runs),
-            "mean_abs_z_err": statistics.median(r.get("mean_abs_z_err", float("nan")) for r in runs),
-            "failures": sorted({c["reason"] for r in runs for c in r.get("outcomes", []) if not c["passed"]}),
-        }
-        results.append(entry)
-        progress(f"K x{k_scale:g} D x{d_scale:g}: success {entry['success_rate']:.0%}, "
-                 f"peak contact {entry['max_contact_force']:.1f} N, mean |z err| {entry['mean_abs_z_err'] * 100:.2f} cm")
-    winner = sorted(results, key=lambda e: (-e["success_rate"], e["max_contact_force"], e["mean_abs_z_err"]))[0]
+def entry_gains(impedance_id: str, database: Path) -> dict:
+    """{arm: {"K": [..], "D": [..]}} of the entry `impedance_id` in `database`."""
+    data = json.loads(Path(database).read_text())
+    for entry in data["entries"]:
+        if entry["id"] == impedance_id:
+            return {side: {"K": list(v["K"]), "D": list(v["D"])} for side, v in entry["arms"].items()}
+    raise UserError(f"{database}: no impedance entry {impedance_id!r}")
+
+
+def scaled(gains: dict, arms: list[str], k_scale: float, d_scale: float) -> dict:
+    """The gains of `arms` multiplied (within the safety envelope), rounded to 3 digits."""
+    return {side: {"K": [round(min(K_MAX, k * k_scale), 3) for k in gains[side]["K"]],
+                   "D": [round(min(D_MAX, d * d_scale), 3) for d in gains[side]["D"]]} for side in arms}
+
+
+def gains_flags(gains: dict) -> list[str]:
+    """`--gains` texts ([ARM:]Kx/Ky/Kz,Dx/Dy/Dz) that pin `gains`."""
+    return [f"{side}:{'/'.join(f'{k:g}' for k in g['K'])},{'/'.join(f'{d:g}' for d in g['D'])}"
+            for side, g in gains.items()]
+
+
+def _median(values) -> float:
+    values = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    return statistics.median(values) if values else float("nan")
+
+
+def score(runs: list[dict]) -> dict:
+    """Success rate, median peak contact force and mean |z error| of a setting's runs."""
     return {
-        "scenario": name, "impedance_id": scenario.ground_truth.impedance_id, "arms": arms,
-        "winner": winner["gains"],
-        "provenance": {
-            "source": "simulated calibration (app.py calibrate)",
-            "grid": {"k_scales": list(k_scales), "d_scales": list(d_scales),
-                     "around": "the database entry retrieved for the scene's label"},
-            "seeds": [scenario.seed + k for k in range(seeds)],
-            "ranking": "success rate, then smallest peak true contact force, then smallest mean |z error|",
-            "winner_scores": {k: winner[k] for k in ("success_rate", "max_contact_force", "mean_abs_z_err")},
-        },
-        "results": results,
+        "success_rate": sum(bool(r.get("success")) for r in runs) / len(runs),
+        "max_contact_force": _median(r.get("max_contact_force") for r in runs),
+        "mean_abs_z_err": _median(r.get("mean_abs_z_err") for r in runs),
+        "failures": sorted({c["reason"] for r in runs for c in r.get("outcomes", []) if not c.get("passed")}
+                           | {r["runner_error"] for r in runs if r.get("runner_error")}),
     }
+
+
+def calibrate(name: str, scenario, *, k_scales, d_scales, seeds: list[int], database: Path,
+              duration: float | None = None, workers: int = 1, engine: str = "process",
+              ray_address: str = "local", report: Path | None = None, resume: bool = False,
+              command: list[str] | None = None) -> dict:
+    """Sweeps K, D scales on scenario `name` (loaded as `scenario`); each setting runs
+    every seed with the scene's ground-truth label pinned and the active arms' gains pinned.
+    `report` keeps the eval report (resumable)."""
+    arms = active_arms(scenario)
+    impedance_id = scenario.ground_truth.impedance_id
+    around = entry_gains(impedance_id, database)
+    grid = list(itertools.product(k_scales, d_scales))
+    settings = {(k, d): scaled(around, arms, k, d) for k, d in grid}
+    specs = [spec_g1(name, seed, pin_label=True, gains=gains_flags(settings[kd]), duration=duration)
+             for kd in grid for seed in seeds]
+    result = evaluate(specs, run_spec, workers=workers, engine=engine, ray_address=ray_address, out=report,
+                      resume=resume, command=command)
+    results = []
+    for k, d in grid:
+        flags = gains_flags(settings[(k, d)])
+        runs = [r for r in result["runs"] if r["spec"].get("gains") == flags]
+        results.append({"k_scale": k, "d_scale": d, "gains": settings[(k, d)], **score(runs)})
+    results.sort(key=lambda e: (-e["success_rate"], _nan_last(e["max_contact_force"]), _nan_last(e["mean_abs_z_err"]),
+                                abs(math.log(e["k_scale"])) + abs(math.log(e["d_scale"]))))
+    winner = results[0]
+    return {
+        "scenario": name, "impedance_id": impedance_id, "arms": arms, "winner": winner["gains"],
+        "grid": {"k_scales": list(k_scales), "d_scales": list(d_scales), "around": around},
+        "seeds": list(seeds), "ranking": RANKING, "engine": result["engine"],
+        "results": results,  # ranked, best first
+    }
+
+
+def _nan_last(x: float) -> float:
+    return float("inf") if x is None or math.isnan(x) else x
+
+
+def own_values(result: dict) -> dict | None:
+    """The scores of the entry's own values (scale 1, 1), if the grid has them."""
+    return next((e for e in result["results"] if e["k_scale"] == 1 and e["d_scale"] == 1), None)
+
+
+def write_database(result: dict, database: Path, *, command: list[str] | None = None) -> str:
+    """Writes the sweep into the entry (see the module docstring); returns what was done,
+    in one sentence."""
+    from rag.schema import format_database
+
+    data = json.loads(Path(database).read_text())
+    entry = next(e for e in data["entries"] if e["id"] == result["impedance_id"])
+    winner = result["results"][0]
+    own = own_values(result)
+    brief = lambda e: {k: e[k] for k in ("k_scale", "d_scale", "gains", "success_rate", "max_contact_force",  # noqa: E731
+                                          "mean_abs_z_err", "failures")}
+    sweep = {
+        "source": "simulated sweep (app.py calibrate)", "scenario": result["scenario"],
+        "date": datetime.date.today().isoformat(), "command": " ".join(command or []),
+        "grid": result["grid"], "seeds": result["seeds"], "ranking": result["ranking"],
+        "scores": [brief(e) for e in result["results"]],
+    }
+    prov = dict(entry["provenance"])
+    prov.pop("simulated_sweep", None)
+    paper = prov.get("source") == "paper table"
+    if paper and own is not None and own["success_rate"] >= winner["success_rate"]:
+        sweep["decision"] = (f"kept the paper's values: they meet the checks in {own['success_rate']:.0%} of the seeds, "
+                             f"as the best setting does")
+        prov["simulated_sweep"] = sweep
+        what = f"{entry['id']}: kept the paper's values ({sweep['decision']})"
+    else:
+        previous = {side: {"K": v["K"], "D": v["D"]} for side, v in entry["arms"].items()}
+        for side, g in winner["gains"].items():
+            entry["arms"][side] = {"K": g["K"], "D": g["D"]}
+        own_text = f"{own['success_rate']:.0%}" if own is not None else "not in the grid"
+        sweep["decision"] = (f"replaced {previous} (success {own_text}) by the winner "
+                             f"K x{winner['k_scale']:g}, D x{winner['d_scale']:g} (success {winner['success_rate']:.0%})")
+        if paper:
+            prov = {"source": "simulated sweep", "paper_values": previous, "paper_reference": prov.get("reference", ""),
+                    "note": "the paper's values failed in simulation more often than the sweep's winner",
+                    "simulated_sweep": sweep}
+        else:
+            prov = {"source": "simulated sweep", "before": {"values": previous, "provenance": prov},
+                    "simulated_sweep": sweep}
+        what = f"{entry['id']}: {sweep['decision']}"
+    entry["provenance"] = prov
+    Path(database).write_text(format_database(to_jsonable(data)[0]))
+    return what
 
 
 def write(result: dict, out: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     write_json(out, result)
+
+
+# -- the command ----------------------------------------------------------------------------------
+def _scales(text: str, flag: str) -> list[float]:
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise UserError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
+    if not values or any(not (0 < v <= 100) for v in values):  # (also refuses nan and inf)
+        raise UserError(f"{flag}: scales must be in (0, 100], got {text!r}")
+    if len(set(values)) != len(values):
+        raise UserError(f"{flag}: a scale is named twice in {text!r}")
+    return values
+
+
+def cmd_calibrate(args) -> int:
+    import sys
+
+    from common.options import check_duration, check_int
+    from diagrams.evaluate import parse_seeds
+    from rag.schema import IMPEDANCE_PATH
+    from scenarios.catalog import resolve
+    from scenarios.g1.schema import load_scenario_file
+
+    ref = resolve(args.name)
+    if ref.robot != "g1":
+        raise UserError("calibrate: only G1 scenarios have impedance gains")
+    check_int(args.workers, "--workers", lo=1, hi=256)
+    check_duration(args.duration)
+    scenario = load_scenario_file(ref.path)
+    seeds = parse_seeds(args.seeds) if args.seeds else list(range(scenario.seed, scenario.seed + 5))
+    if len(seeds) < 5 and args.write_database:
+        raise UserError(f"--write-database needs >= 5 seeds (got {len(seeds)}): a winner over fewer is noise")
+    database = Path(args.database or IMPEDANCE_PATH)
+    stem = ref.path.stem
+    report = Path(args.report or f"out/calibration/{stem}_runs.json")
+    command = ["app.py", *sys.argv[1:]]
+    result = calibrate(ref.name, scenario, k_scales=_scales(args.k_scales, "--k-scales"),
+                       d_scales=_scales(args.d_scales, "--d-scales"), seeds=seeds, database=database,
+                       duration=args.duration, workers=args.workers, engine="ray" if args.ray else "process",
+                       ray_address=args.ray or "local", report=report, resume=args.resume, command=command)
+    out = Path(args.out or f"out/calibration/{stem}.json")
+    write(result, out)
+    for e in result["results"]:
+        print(f"K x{e['k_scale']:g} D x{e['d_scale']:g}: success {e['success_rate']:.0%}, peak contact "
+              f"{e['max_contact_force']:.1f} N, mean |z err| {e['mean_abs_z_err'] * 100:.2f} cm"
+              + (f"; {'; '.join(e['failures'])}" if e["failures"] else ""))
+    w = result["results"][0]
+    print(f"winner K x{w['k_scale']:g} D x{w['d_scale']:g} {w['gains']}; wrote {out} (runs: {report})")
+    if args.write_database:
+        print(write_database(result, database, command=command))
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("calibrate", help="sweep K, D in simulation (on eval's runner); write the winner to the database")
+    p.add_argument("name", help="a G1 scenario (its ground-truth entry is swept)")
+    p.add_argument("--k-scales", default="0.5,1,2", help="multipliers of the entry's K (default %(default)s)")
+    p.add_argument("--d-scales", default="0.5,1,2", help="multipliers of the entry's D (default %(default)s)")
+    p.add_argument("--seeds", help="A:B, A,B,C (default: the scenario's seed and the next 4)")
+    p.add_argument("--duration", type=float, help="simulated seconds per run (default: the scenario's)")
+    p.add_argument("--workers", type=int, default=1, help="parallel workers (default %(default)s)")
+    p.add_argument("--ray", metavar="ADDRESS|local", help="run on Ray (see `eval`)")
+    p.add_argument("--resume", action="store_true", help="skip the runs already in --report")
+    p.add_argument("--report", metavar="FILE.json", help="the runs (eval report; default out/calibration/NAME_runs.json)")
+    p.add_argument("--out", metavar="FILE.json", help="the ranked settings (default out/calibration/NAME.json)")
+    p.add_argument("--database", metavar="FILE.json", help="impedance database (default databases/impedance.json)")
+    p.add_argument("--write-database", action="store_true",
+                   help="write the winner (or, for a paper entry, the sweep's scores) into the database")
+    p.set_defaults(func=cmd_calibrate)

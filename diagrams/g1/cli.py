@@ -9,9 +9,14 @@ from PIL import Image
 
 from common.errors import UserError
 from common.jsonio import write_json
-from common.options import check_duration, check_int, check_seed
+from common.options import check_seed
 from scenarios.catalog import ScenarioRef, resolve
-from scenarios.g1.schema import load_scenario_file, sample_instance, with_overrides
+from scenarios.g1.schema import (
+    load_scenario_file,
+    sample_instance,
+    with_overrides,
+    with_perturbation,
+)
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +78,7 @@ def run_g1(args, ref: ScenarioRef) -> int:
         pins(base)  # validate before the run
     source = ParameterSource(label=args.label, vlm=None if args.label is not None else (args.vlm or "embedded"),
                              pins=pins, trust_remote_code=args.trust_remote_code)
-    scenario = load_scenario_file(ref.path)
+    scenario = with_perturbation(load_scenario_file(ref.path), getattr(args, "perturb", None))
     if args.duration is not None:
         scenario = with_overrides(scenario, duration=args.duration)
     result = run_instance(sample_instance(scenario, args.seed), record_dir=record, source=source, name=ref.name)
@@ -92,12 +97,27 @@ def run_g1(args, ref: ScenarioRef) -> int:
               + (" [abstained: safe fallback]" if cp["abstained"] else "")
               + f"; right K {cp['right']['K'][2]:g} D {cp['right']['D'][2]:g} angle {cp['right']['gripper_angle']:g},"
               f" left K {cp['left']['K'][2]:g} D {cp['left']['D'][2]:g} angle {cp['left']['gripper_angle']:g}")
+    if s.get("perturbation"):
+        print(f"perturbation: {perturbation_text(s['perturbation'])}")
     print(f"{args.name} seed {s['seed']}: {s['status']}, {s['sim_time']:.2f} s simulated in "
           f"{s['wall_time']:.2f} s (real-time factor {rtf:.2f}); tracking {tracking}" if rtf else
           f"{args.name}: {s['status']}")
     if record:
         print(f"wrote {record}/recording.html, head_camera.png, timeseries.csv, summary.json")
     return 0 if s["status"] == "ok" else 1
+
+
+def perturbation_text(p: dict) -> str:
+    """One line for the summary's perturbation record."""
+    parts = []
+    if p.get("height"):
+        parts.append(f"table {p['height'] * 100:+.1f} cm")
+    if p.get("shift"):
+        parts.append(f"shift {p['shift'] * 100:.1f} cm at {p['shift_angle_deg']:.0f} deg of {', '.join(p['shifted'])}")
+    if p.get("obstacle"):
+        o = p["obstacle"]
+        parts.append(f"foam obstacle at ({', '.join(f'{v:.3f}' for v in o['xyz'])}) m ({o['rule']})")
+    return "; ".join(parts) or "none"
 
 
 def ground_truth(instance, station) -> dict:
@@ -141,41 +161,7 @@ def cmd_render(args) -> int:
     return 0
 
 
-def _floats(text: str, flag: str) -> list[float]:
-    try:
-        values = [float(x) for x in text.split(",")]
-    except ValueError:
-        raise UserError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
-    if not values or any(not (0 < v <= 100) for v in values):  # (also refuses nan and inf)
-        raise UserError(f"{flag}: scales must be in (0, 100], got {text!r}")
-    return values
-
-
-def cmd_calibrate(args) -> int:
-    ref = resolve(args.name)
-    if ref.robot != "g1":
-        raise UserError("calibrate: only G1 scenarios have impedance gains")
-    check_int(args.seeds, "--seeds", lo=1, hi=100)
-    check_duration(args.duration)
-    from diagrams.g1.calibrate import calibrate, write
-    result = calibrate(ref.name, scenario=load_scenario_file(ref.path), k_scales=_floats(args.k_scales, "--k-scales"),
-                       d_scales=_floats(args.d_scales, "--d-scales"), seeds=args.seeds, duration=args.duration)
-    out = Path(args.out or f"out/calibration/{ref.path.stem}.json")
-    write(result, out)
-    print(f"winner {result['winner']} ({result['provenance']['winner_scores']}); wrote {out}")
-    return 0
-
-
 def register(subparsers) -> None:
-    p = subparsers.add_parser("calibrate", help="sweep K, D in simulation and keep the best-scoring gains")
-    p.add_argument("name")
-    p.add_argument("--k-scales", default="0.5,0.75,1,1.5,2", help="multipliers of the database K (default %(default)s)")
-    p.add_argument("--d-scales", default="0.5,1,2", help="multipliers of the database D (default %(default)s)")
-    p.add_argument("--seeds", type=int, default=2, help="seeds per setting (default %(default)s)")
-    p.add_argument("--duration", type=float, help="simulated seconds per run (default: the scenario's)")
-    p.add_argument("--out", metavar="FILE.json", help="default out/calibration/NAME.json")
-    p.set_defaults(func=cmd_calibrate)
-
     p = subparsers.add_parser("render", help="render the head camera of a randomized instance + ground truth")
     p.add_argument("name")
     p.add_argument("--seed", type=int, required=True)
