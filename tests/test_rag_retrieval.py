@@ -174,10 +174,11 @@ def test_out_of_scope_label_abstains_and_the_abstention_is_logged(retriever, cap
 def test_abstained_result_maps_to_the_safe_fallback(retriever):
     params = retriever.control_parameters(retriever.retrieve("open the refrigerator door"))
     assert params.abstained and params.impedance_id == "" and params.gripper_id == ""
+    fallback = retriever.fallback_arm()
     for arm in (params.left, params.right):
-        assert arm.K == (2.0, 2.0, 2.0) and arm.D == (1.5, 1.5, 1.5)
+        assert arm.K == fallback.K and arm.D == fallback.D and max(arm.K) <= 2.0
         assert arm.gripper_angle == GRIPPER_OPEN
-    assert "tool_interaction/right" in params.note
+    assert retriever.fallback_gains.origin in params.note
     assert params.impedance_score > 0.0  # the nearest entry's score is kept for the log
 
 

@@ -22,7 +22,7 @@ from rag.schema import (
 )
 
 SCENE_TASKS = {
-    # id: (active arm -> (K, D))
+    # id: (active arm -> (K, D)): the paper's values, and our first assumptions for the rest
     "follow_surface": {"right": (3.0, 2.0)},
     "apply_pressure": {"right": (5.0, 3.0)},
     "dual_placement": {"right": (2.0, 1.0), "left": (6.0, 1.5)},
@@ -57,22 +57,31 @@ def _one_line_error(excinfo) -> str:
 # ------------------------------------------------------------------ the shipped databases
 
 
-def test_impedance_database_holds_the_nine_scene_tasks_with_the_specified_gains():
+def test_impedance_database_holds_the_nine_scene_tasks_with_their_sweeps_values():
+    """A paper entry that kept its values holds the paper's; every other entry holds the
+    winner its simulated sweep recorded (app.py calibrate --write-database)."""
     db = load_impedance()
     assert set(db.ids()) == set(SCENE_TASKS)
     for task_id, arms in SCENE_TASKS.items():
         entry = db.get(task_id)
         assert set(entry.arms) == set(arms), task_id
-        for arm, (k, d) in arms.items():
-            assert entry.arms[arm].K == (k, k, k)
-            assert entry.arms[arm].D == (d, d, d)
+        if entry.provenance["source"] == "paper table":
+            for arm, (k, d) in arms.items():
+                assert entry.arms[arm].K == (k, k, k) and entry.arms[arm].D == (d, d, d), task_id
+        else:
+            winner = entry.provenance["simulated_sweep"]["scores"][0]["gains"]
+            for arm in arms:
+                assert list(entry.arms[arm].K) == winner[arm]["K"] and list(entry.arms[arm].D) == winner[arm]["D"]
 
 
-def test_provenance_separates_paper_rows_from_assumed_ones():
+def test_every_impedance_entry_is_from_the_paper_or_a_simulated_sweep_over_five_seeds():
     db = load_impedance()
     for entry in db.entries:
-        expected = "paper table" if entry.id in PAPER_TABLE_TASKS else "assumed, pending simulated calibration"
-        assert entry.provenance["source"] == expected, entry.id
+        prov = entry.provenance
+        assert prov["source"] in ("paper table", "simulated sweep"), entry.id
+        assert len(prov["simulated_sweep"]["seeds"]) >= 5, entry.id
+        if prov["source"] == "simulated sweep" and entry.id in PAPER_TABLE_TASKS:
+            assert prov["paper_values"], entry.id  # a replaced paper row keeps the paper's numbers
 
 
 def test_gripper_database_covers_scene_objects_and_all_material_classes():
@@ -101,7 +110,11 @@ def test_every_task_arm_has_a_gripper_angle_in_its_scene_gripper_entry():
 
 
 def test_fallback_is_the_lowest_stiffness_validated_pair_with_the_better_damping():
-    fb = most_compliant(load_impedance())
+    # On the shipped entries with the gains of SCENE_TASKS (the sweeps change the numbers).
+    data = json.loads(IMPEDANCE_PATH.read_text())
+    for entry in data["entries"]:
+        entry["arms"] = {arm: {"K": [k] * 3, "D": [d] * 3} for arm, (k, d) in SCENE_TASKS[entry["id"]].items()}
+    fb = most_compliant(parse_impedance(data, path=IMPEDANCE_PATH, sha256=""))
     # K=2 occurs twice (dual_placement/right D=1.0, tool_interaction/right D=1.5): better damped wins.
     assert fb.gains.K == (2.0, 2.0, 2.0)
     assert fb.gains.D == (1.5, 1.5, 1.5)

@@ -28,7 +28,7 @@ from common.envelope import D_MAX, K_MAX
 from common.errors import UserError
 from common.evaluation import evaluate
 from common.jsonio import to_jsonable, write_json
-from diagrams.evaluate import run_spec, spec_g1
+from diagrams.evaluate import describe, run_spec, spec_g1
 from scenarios.g1.outcomes import active_arms
 
 log = logging.getLogger(__name__)
@@ -89,7 +89,7 @@ def calibrate(name: str, scenario, *, k_scales, d_scales, seeds: list[int], data
     specs = [spec_g1(name, seed, pin_label=True, gains=gains_flags(settings[kd]), duration=duration)
              for kd in grid for seed in seeds]
     result = evaluate(specs, run_spec, workers=workers, engine=engine, ray_address=ray_address, out=report,
-                      resume=resume, command=command)
+                      resume=resume, command=command, describe=describe)
     results = []
     for k, d in grid:
         flags = gains_flags(settings[(k, d)])
@@ -145,8 +145,12 @@ def write_database(result: dict, database: Path, *, command: list[str] | None = 
         for side, g in winner["gains"].items():
             entry["arms"][side] = {"K": g["K"], "D": g["D"]}
         own_text = f"{own['success_rate']:.0%}" if own is not None else "not in the grid"
-        sweep["decision"] = (f"replaced {previous} (success {own_text}) by the winner "
-                             f"K x{winner['k_scale']:g}, D x{winner['d_scale']:g} (success {winner['success_rate']:.0%})")
+        if winner is own:
+            sweep["decision"] = (f"confirmed {previous}: the entry's own values are the sweep's best "
+                                 f"(success {own_text})")
+        else:
+            sweep["decision"] = (f"replaced {previous} (success {own_text}) by the winner K x{winner['k_scale']:g}, "
+                                 f"D x{winner['d_scale']:g} (success {winner['success_rate']:.0%})")
         if paper:
             prov = {"source": "simulated sweep", "paper_values": previous, "paper_reference": prov.get("reference", ""),
                     "note": "the paper's values failed in simulation more often than the sweep's winner",
