@@ -1,7 +1,6 @@
 """`app.py calibrate` (diagrams/g1/calibrate.py): the sweep runs on eval's runner, ranks its
 settings, and writes the winner (or, for a paper entry, its scores) into the database."""
 import json
-import shutil
 
 import pytest
 
@@ -20,10 +19,23 @@ def setting(k, d, success, force, K=2.0):
             "success_rate": success, "max_contact_force": force, "mean_abs_z_err": 0.01, "failures": []}
 
 
+PAPER = {"follow_surface": {"right": (3.0, 2.0)}, "apply_pressure": {"right": (5.0, 3.0)},
+         "dual_placement": {"right": (2.0, 1.0), "left": (6.0, 1.5)}, "tool_interaction": {"right": (2.0, 1.5)},
+         "grasp_lift": {"right": (4.0, 1.5)}}
+
+
 @pytest.fixture
 def database(tmp_path):
+    """The shipped entries as they were before any sweep: the paper's rows, the rest assumed."""
     path = tmp_path / "impedance.json"
-    shutil.copy(IMPEDANCE_PATH, path)
+    data = json.loads(IMPEDANCE_PATH.read_text())
+    for e in data["entries"]:
+        if e["id"] in PAPER:
+            e["arms"] = {a: {"K": [k] * 3, "D": [d] * 3} for a, (k, d) in PAPER[e["id"]].items()}
+            e["provenance"] = {"source": "paper table", "reference": "HumanoidVLM table"}
+        else:
+            e["provenance"] = {"source": "assumed, pending simulated calibration"}
+    path.write_text(format_database(data))
     return path
 
 
@@ -93,3 +105,16 @@ def test_writing_the_database_needs_five_seeds(capsys):
 def test_calibrate_rejects_bad_scales():
     import app
     assert app.main(["calibrate", "g1/grasp_lift", "--k-scales", "0,-1"]) == 2
+
+
+def test_a_setting_a_tenth_of_a_newton_gentler_does_not_move_the_entry():
+    from diagrams.g1.calibrate import rank
+    own, softer = setting(1.0, 1.0, 1.0, 4.4), setting(0.5, 1.0, 1.0, 4.3)
+    assert rank([softer, own])[0] is own
+
+
+def test_a_clearly_gentler_or_more_reliable_setting_wins():
+    from diagrams.g1.calibrate import rank
+    own, gentle, failing = setting(1.0, 1.0, 1.0, 12.6), setting(0.5, 2.0, 1.0, 7.0), setting(2.0, 1.0, 0.2, 3.0)
+    assert rank([own, failing, gentle])[0] is gentle
+    assert rank([failing, setting(1.0, 1.0, 0.2, 16.0)])[0]["success_rate"] == 0.2

@@ -3,10 +3,11 @@ setting by the plant-measured outcomes over several seeds (through `app.py eval`
 on a process pool or Ray), and write the winner into the database with its provenance.
 This automates what the paper did by hand on the real robot.
 
-Ranking (documented, deterministic): highest success rate over the seeds; ties broken by
-the smallest median peak true contact normal force at the hand (plant rate: the gentlest
-setting that still succeeds), then by the smallest median mean |z error|, then by the
-setting closest to the entry's own values (scale 1, 1).
+Ranking (documented, deterministic; `rank`): the highest success rate over the seeds;
+among those settings, median peak true contact forces at the hand (plant rate) within
+10 % + 0.2 N of the gentlest count as equal, and of those the setting nearest the entry's
+own values (scale 1, 1) wins: an entry moves only for a clearly gentler or more reliable
+setting.
 
 Writing (`write_database`): an entry whose provenance is the paper's table keeps the
 paper's values unless the sweep shows they fail (their success rate is below the
@@ -33,8 +34,10 @@ from scenarios.g1.outcomes import active_arms
 
 log = logging.getLogger(__name__)
 
-RANKING = ("success rate, then smallest median peak true contact force (plant rate), then smallest "
-           "median mean |z error|, then closest to the entry's values")
+RANKING = ("highest success rate; among those, median peak true contact forces (plant rate) within 10 % + 0.2 N "
+           "of the gentlest count as equal and the setting nearest the entry's values wins")
+# (relative, absolute [N]): peak forces this close to the gentlest setting's are "as gentle".
+FORCE_TOLERANCE = (0.10, 0.2)
 
 
 def entry_gains(impedance_id: str, database: Path) -> dict:
@@ -95,8 +98,7 @@ def calibrate(name: str, scenario, *, k_scales, d_scales, seeds: list[int], data
         flags = gains_flags(settings[(k, d)])
         runs = [r for r in result["runs"] if r["spec"].get("gains") == flags]
         results.append({"k_scale": k, "d_scale": d, "gains": settings[(k, d)], **score(runs)})
-    results.sort(key=lambda e: (-e["success_rate"], _nan_last(e["max_contact_force"]), _nan_last(e["mean_abs_z_err"]),
-                                abs(math.log(e["k_scale"])) + abs(math.log(e["d_scale"]))))
+    results = rank(results)
     winner = results[0]
     return {
         "scenario": name, "impedance_id": impedance_id, "arms": arms, "winner": winner["gains"],
@@ -104,6 +106,28 @@ def calibrate(name: str, scenario, *, k_scales, d_scales, seeds: list[int], data
         "seeds": list(seeds), "ranking": RANKING, "engine": result["engine"],
         "results": results,  # ranked, best first
     }
+
+
+def rank(results: list[dict]) -> list[dict]:
+    """The settings best first (RANKING): the highest success rate; among those, the peak
+    forces within FORCE_TOLERANCE of the gentlest count as equal (a 0.1 N difference over 5
+    seeds is noise, not a reason to move an entry), and of those the setting nearest the
+    entry's own values (|log k| + |log d|) wins, then the gentler, then the smaller |z error|.
+    The rest follow by success rate, peak force, |z error|."""
+    def distance(e):
+        return abs(math.log(e["k_scale"])) + abs(math.log(e["d_scale"]))
+
+    def plain(e):
+        return (-e["success_rate"], _nan_last(e["max_contact_force"]), _nan_last(e["mean_abs_z_err"]), distance(e))
+
+    ordered = sorted(results, key=plain)
+    if not ordered:
+        return ordered
+    top = [e for e in ordered if e["success_rate"] == ordered[0]["success_rate"]]
+    gentlest = _nan_last(top[0]["max_contact_force"])
+    near = [e for e in top if _nan_last(e["max_contact_force"]) <= gentlest * (1 + FORCE_TOLERANCE[0]) + FORCE_TOLERANCE[1]]
+    best = min(near, key=lambda e: (distance(e), _nan_last(e["max_contact_force"]), _nan_last(e["mean_abs_z_err"])))
+    return [best] + [e for e in ordered if e is not best]
 
 
 def _nan_last(x: float) -> float:
@@ -139,7 +163,7 @@ def write_database(result: dict, database: Path, *, command: list[str] | None = 
         sweep["decision"] = (f"kept the paper's values: they meet the checks in {own['success_rate']:.0%} of the seeds, "
                              f"as the best setting does")
         prov["simulated_sweep"] = sweep
-        what = f"{entry['id']}: kept the paper's values ({sweep['decision']})"
+        what = f"{entry['id']}: {sweep['decision']}"
     else:
         previous = {side: {"K": v["K"], "D": v["D"]} for side, v in entry["arms"].items()}
         for side, g in winner["gains"].items():
