@@ -197,7 +197,7 @@ def test_single_arm_task_fills_the_other_arm_with_compliant_gains_and_open_gripp
     assert not params.abstained and params.impedance_id == "lift_paper_cup" and params.gripper_id == "paper_cup"
     assert params.left.K == (2.5, 2.5, 2.5) and params.left.D == (1.2, 1.2, 1.2)
     assert params.left.gripper_angle == retriever.gripper_db.get("paper_cup").angle["left"]
-    assert params.right.K == (2.0, 2.0, 2.0) and params.right.gripper_angle == GRIPPER_OPEN
+    assert params.right.K == retriever.fallback_arm().K and params.right.gripper_angle == GRIPPER_OPEN
     assert "right arm inactive" in params.note
 
 

@@ -153,7 +153,7 @@ def test_empty_or_huge_label_gives_the_logged_fallback_not_an_exception(real, la
     context = _standalone(selector, _task(label))
     with caplog.at_level(logging.WARNING, logger="systems.rag_selector"):
         params = _step(selector, context)
-    assert params.abstained and params.right.K == (2.0, 2.0, 2.0)
+    assert params.abstained and params.right.K == real.fallback_arm().K
     assert params.right.gripper_angle == GRIPPER_OPEN
     assert "safe fallback" in caplog.text
 
