@@ -42,6 +42,11 @@ from common.jsonio import dumps, to_jsonable
 log = logging.getLogger(__name__)
 
 ENGINES = ("process", "ray")
+# Runs per worker process before it is replaced by a fresh one: a G1 run leaves ~180 MB
+# behind in its process (two pool workers reached 12 GB each after ~70 runs and the
+# machine swapped); a fresh worker costs one model load (~15 s) per this many runs.
+# (Ray: max_calls; the process engine: a new pool per chunk.)
+TASKS_PER_WORKER = 8
 # Row fields that measure the machine, not the run (moved under "timing").
 TIMING_KEYS = ("wall_time", "build_time", "cpu_time", "real_time_factor", "real_time_factor_cpu",
                "seconds_per_decision", "latency_ms")
@@ -111,24 +116,30 @@ def _run_serial(worker, specs, on_row):
 
 
 def _run_process(worker, specs, on_row, *, workers: int, level: int):
+    """Spawned workers, in chunks of `workers` x TASKS_PER_WORKER runs, each chunk on a fresh
+    pool (ProcessPoolExecutor's max_tasks_per_child deadlocks on Python 3.11 when a worker
+    is replaced; a new pool per chunk gives the same recycling)."""
     ctx = get_context("spawn")  # a fresh interpreter: no forked Drake/torch/VTK state
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                             initargs=(thread_env(workers), level)) as pool:
-        pending = {pool.submit(call_safely, worker, spec): i for i, spec in enumerate(specs)}
-        try:
-            while pending:
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    i = pending.pop(fut)
-                    try:
-                        row = fut.result()
-                    except Exception as e:  # noqa: BLE001 - e.g. a worker killed by the OS
-                        row = split_timing({"success": False, "runner_error": f"{type(e).__name__}: {e}"})
-                    on_row(i, row)
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            raise
+    chunk = workers * TASKS_PER_WORKER
+    for start in range(0, len(specs), chunk):
+        part = specs[start:start + chunk]
+        with ProcessPoolExecutor(max_workers=min(workers, len(part)), mp_context=ctx, initializer=_init_worker,
+                                 initargs=(thread_env(workers), level)) as pool:
+            pending = {pool.submit(call_safely, worker, spec): start + i for i, spec in enumerate(part)}
+            try:
+                while pending:
+                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        i = pending.pop(fut)
+                        try:
+                            row = fut.result()
+                        except Exception as e:  # noqa: BLE001 - e.g. a worker killed by the OS
+                            row = split_timing({"success": False, "runner_error": f"{type(e).__name__}: {e}"})
+                        on_row(i, row)
+            except BaseException:
+                for fut in pending:
+                    fut.cancel()
+                raise
 
 
 def ray_version() -> str:
@@ -160,7 +171,7 @@ def _run_ray(worker, specs, on_row, *, workers: int, address: str, level: int):
                      log_to_driver=level <= logging.DEBUG)
         started = True
     try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(_ray_task)
+        remote = ray.remote(num_cpus=1, max_retries=0, max_calls=TASKS_PER_WORKER)(_ray_task)
         refs = {remote.remote(worker, spec, env, level): i for i, spec in enumerate(specs)}
         while refs:
             done, _ = ray.wait(list(refs), num_returns=1)
@@ -208,10 +219,12 @@ def write_report(path: Path, report: dict) -> None:
 def evaluate(specs: Iterable[dict], worker: Callable[[dict], dict], *, workers: int = 1,
              engine: str = "process", ray_address: str = "local", out: Path | None = None,
              resume: bool = False, command: list[str] | None = None, progress: bool = True,
-             describe: Callable[[dict, dict], str] | None = None) -> dict:
+             describe: Callable[[dict, dict], str] | None = None, in_process: bool = False) -> dict:
     """Runs every spec through `worker` and returns the report (see the module docstring);
-    with `out`, the report is written after every finished run. `workers` = 1 on the
-    process engine runs in this process (no pool). `describe(spec, row)` makes the
+    with `out`, the report is written after every finished run. The process engine runs
+    `workers` spawned processes, each replaced after TASKS_PER_WORKER runs (also for one
+    worker: a run's leftovers do not pile up in this process); `in_process=True` runs the
+    specs here, one after the other (tests, debugging). `describe(spec, row)` makes the
     one-line log of a finished run."""
     if engine not in ENGINES:
         raise UserError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
@@ -268,7 +281,7 @@ def evaluate(specs: Iterable[dict], worker: Callable[[dict], dict], *, workers: 
             pass
         elif engine == "ray":
             _run_ray(worker, pending, on_row, workers=workers, address=ray_address, level=max(level, logging.WARNING))
-        elif workers == 1:
+        elif in_process:
             _run_serial(worker, pending, on_row)
         else:
             _run_process(worker, pending, on_row, workers=workers, level=max(level, logging.WARNING))

@@ -24,7 +24,7 @@ def specs(n=4, **extra):
 
 def test_report_has_engine_command_and_one_row_per_spec_in_order(tmp_path):
     out = tmp_path / "r.json"
-    report = evaluate(specs(), toy_worker, out=out, command=["app.py", "eval"], progress=False)
+    report = evaluate(specs(), toy_worker, out=out, command=["app.py", "eval"], progress=False, in_process=True)
     on_disk = json.loads(out.read_text())
     assert on_disk["engine"] == "process" and on_disk["command"] == ["app.py", "eval"]
     assert [r["seed"] for r in on_disk["runs"]] == [0, 1, 2, 3]
@@ -38,7 +38,7 @@ def test_report_has_engine_command_and_one_row_per_spec_in_order(tmp_path):
 def test_a_failing_run_is_a_row_with_its_error_and_the_batch_goes_on(tmp_path):
     batch = specs(3)
     batch[1]["fail"] = True
-    report = evaluate(batch, toy_worker, out=tmp_path / "r.json", progress=False)
+    report = evaluate(batch, toy_worker, out=tmp_path / "r.json", progress=False, in_process=True)
     rows = report["runs"]
     assert [r["seed"] for r in rows] == [0, 1, 2]
     assert rows[1]["success"] is False and rows[1]["runner_error"] == "RuntimeError: seed 1 breaks"
@@ -47,14 +47,14 @@ def test_a_failing_run_is_a_row_with_its_error_and_the_batch_goes_on(tmp_path):
 
 def test_resume_skips_runs_already_in_the_report(tmp_path):
     out = tmp_path / "r.json"
-    evaluate(specs(2), toy_worker, out=out, progress=False)
+    evaluate(specs(2), toy_worker, out=out, progress=False, in_process=True)
     calls = []
 
     def counting(spec):
         calls.append(spec["seed"])
         return toy_worker(spec)
 
-    report = evaluate(specs(4), counting, out=out, resume=True, progress=False)
+    report = evaluate(specs(4), counting, out=out, resume=True, progress=False, in_process=True)
     assert calls == [2, 3]
     assert [r["seed"] for r in report["runs"]] == [0, 1, 2, 3]
 
@@ -63,16 +63,16 @@ def test_resume_refuses_a_file_that_is_not_a_report(tmp_path):
     out = tmp_path / "r.json"
     out.write_text("{\"rows\": 1}")
     with pytest.raises(UserError, match="not an eval report"):
-        evaluate(specs(1), toy_worker, out=out, resume=True, progress=False)
+        evaluate(specs(1), toy_worker, out=out, resume=True, progress=False, in_process=True)
 
 
 def test_the_same_run_twice_in_a_batch_is_refused():
     with pytest.raises(UserError, match="same run twice"):
-        evaluate(specs(2) + specs(1), toy_worker, progress=False)
+        evaluate(specs(2) + specs(1), toy_worker, progress=False, in_process=True)
 
 
 def test_process_pool_gives_the_rows_of_the_serial_run():
-    serial = evaluate(specs(4), toy_worker, workers=1, progress=False)["runs"]
+    serial = evaluate(specs(4), toy_worker, in_process=True, progress=False)["runs"]
     pooled = evaluate(specs(4), toy_worker, workers=2, progress=False)["runs"]
     assert [comparable(r) for r in serial] == [comparable(r) for r in pooled]
     assert {r["timing"]["worker_pid"] for r in pooled} != {os.getpid()}  # really in other processes
@@ -138,3 +138,11 @@ def test_eval_of_a_short_g1_run_writes_its_summary_as_a_row(tmp_path):
     assert row["status"] == "ok" and row["sim_time"] == pytest.approx(0.2)
     assert row["control_parameters"]["impedance_id"] == "grasp_lift" and "success" in row
     assert row["timing"]["wall_time"] > 0
+
+
+def test_one_worker_runs_in_a_replaceable_process_not_in_the_caller():
+    from common.evaluation import TASKS_PER_WORKER
+    rows = evaluate(specs(TASKS_PER_WORKER + 1), toy_worker, workers=1, progress=False)["runs"]
+    pids = [r["timing"]["worker_pid"] for r in rows]
+    assert os.getpid() not in pids
+    assert len(set(pids)) == 2  # replaced after TASKS_PER_WORKER runs
