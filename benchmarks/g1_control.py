@@ -9,8 +9,8 @@ not perception) under three gain settings on the active arms:
   soft       one fixed compliant K, D for every task (--soft, default K = 1, D = 0.5)
 and five conditions the controller does not know about (scenarios/g1 `perturbation`):
   nominal    the plan matches the world
-  higher     the table and everything on it 2 cm higher than the plan assumes
-  lower      2 cm lower
+  height     the table and everything on it 2 cm higher (seeds k = 0, 2, 4) or 2 cm lower
+             (k = 1, 3) than the plan assumes (`higher`, `lower`: one sign only)
   shifted    the task objects 3 cm away from where the plan reaches (seeded direction)
   obstacle   an unexpected compliant foam block in the hand's path
 Seeds: the scenario's seed + 0 .. N-1 (randomized placement, arm pose, camera, light).
@@ -27,9 +27,10 @@ import statistics
 import sys
 from pathlib import Path
 
-from common.evaluation import evaluate
+from common.evaluation import evaluate, load_report, spec_key
 from diagrams.evaluate import describe, run_spec, spec_g1
 from scenarios.g1.outcomes import active_arms
+from scenarios.g1.perturbation import OBSTACLE_NAME as OBSTACLE
 from scenarios.g1.schema import load_scenario
 
 # (task, scenario, arm, paper Kz, paper Dz): the paper's six representative rows, then ours.
@@ -45,8 +46,17 @@ ROWS = [
     ("pick tomato", "g1/pick_tomato", "right", None, None),
     ("lift plush toy", "g1/lift_plush_toy", "left", None, None),
 ]
-CONDITIONS = {"nominal": [], "higher": ["height=0.02"], "lower": ["height=-0.02"], "shifted": ["shift=0.03"],
-              "obstacle": ["obstacle"]}
+# condition -> the --perturb options of the k-th seed of a cell.
+CONDITIONS = {
+    "nominal": lambda k: [],
+    # +2 cm on seeds k = 0, 2, 4, -2 cm on k = 1, 3 (one condition: both signs, fewer runs)
+    "height": lambda k: [f"height={0.02 if k % 2 == 0 else -0.02}"],
+    "higher": lambda k: ["height=0.02"],
+    "lower": lambda k: ["height=-0.02"],
+    "shifted": lambda k: ["shift=0.03"],
+    "obstacle": lambda k: ["obstacle"],
+}
+DEFAULT_CONDITIONS = "nominal,height,shifted,obstacle"
 SETTINGS = ("retrieved", "stiff", "soft")
 
 
@@ -73,12 +83,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=5, help="seeds per cell (default %(default)s)")
     ap.add_argument("--stiff", default="10,3", help="K,D of the stiff fixed setting (default %(default)s)")
     ap.add_argument("--soft", default="1,0.5", help="K,D of the soft fixed setting (default %(default)s)")
-    ap.add_argument("--conditions", default=",".join(CONDITIONS), help="subset of " + ", ".join(CONDITIONS))
+    ap.add_argument("--conditions", default=DEFAULT_CONDITIONS,
+                    help="comma-separated, of " + ", ".join(CONDITIONS) + " (default %(default)s)")
     ap.add_argument("--scenarios", help="comma-separated subset, e.g. g1/grasp_lift,g1/wipe_table")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--ray", metavar="ADDRESS|local")
     ap.add_argument("--out", type=Path, default=Path("out/bench/g1_control.json"), help="the eval report")
-    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--resume", action="store_true", help="skip the runs already in --out")
+    ap.add_argument("--tables-only", action="store_true", help="print the tables from --out without running")
     args = ap.parse_args(argv)
     stiff = tuple(float(x) for x in args.stiff.split(","))
     soft = tuple(float(x) for x in args.soft.split(","))
@@ -90,27 +102,36 @@ def main(argv=None) -> int:
     if args.scenarios:
         names = [n for n in names if n in args.scenarios.split(",")]
 
+    # Condition by condition (an interrupted batch, resumed or not, has whole conditions first).
     specs, cell = [], {}
-    for name in names:
-        scenario = load_scenario(name)
-        arms = active_arms(scenario)
-        for setting in SETTINGS:
-            gains = {"retrieved": None, "stiff": fixed(*stiff, arms), "soft": fixed(*soft, arms)}[setting]
-            for condition in conditions:
+    for condition in conditions:
+        for name in names:
+            scenario = load_scenario(name)
+            arms = active_arms(scenario)
+            for setting in SETTINGS:
+                gains = {"retrieved": None, "stiff": fixed(*stiff, arms), "soft": fixed(*soft, arms)}[setting]
                 for k in range(args.seeds):
-                    spec = spec_g1(name, scenario.seed + k, pin_label=True, gains=gains, perturb=CONDITIONS[condition])
+                    spec = spec_g1(name, scenario.seed + k, pin_label=True, gains=gains, perturb=CONDITIONS[condition](k))
                     specs.append(spec)
-                    cell.setdefault((name, setting, condition), []).append(len(specs) - 1)
+                    cell.setdefault((name, setting, condition), []).append(spec_key(spec))
     print(f"{len(specs)} runs: {len(names)} scenes x {len(SETTINGS)} settings x {len(conditions)} conditions x "
           f"{args.seeds} seeds; stiff K={stiff[0]:g} D={stiff[1]:g}, soft K={soft[0]:g} D={soft[1]:g}", flush=True)
-    report = evaluate(specs, run_spec, workers=args.workers, engine="ray" if args.ray else "process",
-                      ray_address=args.ray or "local", out=args.out, resume=args.resume,
-                      command=["benchmarks/g1_control.py", *(argv if argv is not None else sys.argv[1:])],
-                      describe=describe)
-    runs = {i: r for i, r in enumerate(report["runs"])}
+    if args.tables_only:
+        report = load_report(args.out)
+        if not report:
+            raise SystemExit(f"--tables-only: no report at {args.out}")
+    else:
+        report = evaluate(specs, run_spec, workers=args.workers, engine="ray" if args.ray else "process",
+                          ray_address=args.ray or "local", out=args.out, resume=args.resume,
+                          command=["benchmarks/g1_control.py", *(argv if argv is not None else sys.argv[1:])],
+                          describe=describe)
+    runs = {spec_key(r["spec"]): r for r in report["runs"]}
+    missing = sum(1 for keys in cell.values() for k in keys if k not in runs)
+    if missing:
+        print(f"note: {missing} of {len(specs)} runs are not in {args.out} (cells show the runs present)")
 
     def rows_of(name, setting, condition):
-        return [runs[i] for i in cell[(name, setting, condition)]]
+        return [runs[k] for k in cell[(name, setting, condition)] if k in runs]
 
     def ok(rs):
         return f"{sum(bool(r.get('success')) for r in rs)}/{len(rs)}"
@@ -128,6 +149,8 @@ def main(argv=None) -> int:
             if name not in names:
                 continue
             rs = rows_of(name, "retrieved", "nominal")
+            if not rs:
+                continue
             cp = rs[0].get("control_parameters", {}).get(arm, {})
             K, D = (cp.get("K") or [float("nan")] * 3)[2], (cp.get("D") or [float("nan")] * 3)[2]
             paper = f"{K:g} / {D:g}" + (f" ({kz:g} / {dz:g})" if kz is not None else " (ours)")
@@ -141,8 +164,8 @@ def main(argv=None) -> int:
                   f"{arm_med(rs, arm, 'max_contact_force'):.2f} | {arm_med(rs, arm, 'force_correlation'):.2f} | "
                   f"{ok(rs)} | {extra[0]} | {extra[1]} |")
 
-    print("\n### Under model error (the plan is wrong): checks met, median peak true contact force [N], "
-          "median peak virtual force [N]\n")
+    print("\n### Under model error (the plan is wrong): checks met · median peak true contact force at the "
+          "hand [N] · median peak virtual force [N]\n")
     print("| task | condition | " + " | ".join(SETTINGS) + " |")
     print("|---|---|" + "---|" * len(SETTINGS))
     totals = {(s, c): [0, 0] for s in SETTINGS for c in conditions}
@@ -152,11 +175,17 @@ def main(argv=None) -> int:
             cells = []
             for setting in SETTINGS:
                 rs = rows_of(name, setting, condition)
+                if not rs:
+                    cells.append("-")
+                    continue
                 n_ok = sum(bool(r.get("success")) for r in rs)
                 totals[(setting, condition)][0] += n_ok
                 totals[(setting, condition)][1] += len(rs)
-                cells.append(f"{n_ok}/{len(rs)} · {arm_med(rs, arm, 'max_contact_force'):.1f} · "
-                             f"{arm_med(rs, arm, 'max_virtual_force'):.1f}")
+                text = (f"{n_ok}/{len(rs)} · {arm_med(rs, arm, 'max_contact_force'):.1f} · "
+                        f"{arm_med(rs, arm, 'max_virtual_force'):.1f}")
+                if condition == "obstacle":
+                    text += f" (on the obstacle {med(r.get('object_peak_forces', {}).get(OBSTACLE) for r in rs):.1f})"
+                cells.append(text)
             print(f"| {name.removeprefix('g1/')} | {condition} | " + " | ".join(cells) + " |")
     print("\n| condition | " + " | ".join(SETTINGS) + " |")
     print("|---|" + "---|" * len(SETTINGS))
