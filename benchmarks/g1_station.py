@@ -20,8 +20,8 @@ import sys
 from pathlib import Path
 
 from common.jsonio import write_json
-from diagrams.g1.run import run_instance
 from diagrams.g1.pipeline import ParameterSource
+from diagrams.g1.run import run_instance
 from models.g1.config import load_station_config
 from scenarios.g1.schema import list_scenarios, load_scenario, sample_instance
 
