@@ -447,7 +447,9 @@ class _Recorder:
         self.calls.append((observation, action))
 
 
-def make_agent(kin, policy, *, max_steps=5, on_decision=None, x=None):
+def make_agent(kin, policy, *, max_steps=5, on_decision=None, x=None, ground_truth=True):
+    """The agent with fixed inputs; `ground_truth=False` leaves label_image and world_state
+    unconnected (evaluating them would raise)."""
     system = OwmmAgent(policy=policy, instruction=INSTRUCTION, pose_graph=PoseGraph(), kinematics=kin,
                        max_steps=max_steps, world_state_size=7, period=0.05, on_decision=on_decision)
     context = system.CreateDefaultContext()
@@ -455,9 +457,10 @@ def make_agent(kin, policy, *, max_steps=5, on_decision=None, x=None):
     rgb.mutable_data[:, :, :3] = 77
     system.GetInputPort("color_image").FixValue(context, rgb)
     system.GetInputPort("depth_image").FixValue(context, ImageDepth32F(IMAGE_W, IMAGE_H, 1.5))
-    system.GetInputPort("label_image").FixValue(context, ImageLabel16I(IMAGE_W, IMAGE_H, 3))
+    if ground_truth:
+        system.GetInputPort("label_image").FixValue(context, ImageLabel16I(IMAGE_W, IMAGE_H, 3))
+        system.GetInputPort("world_state").FixValue(context, np.arange(7.0))
     system.GetInputPort("robot_state").FixValue(context, robot_x() if x is None else x)
-    system.GetInputPort("world_state").FixValue(context, np.arange(7.0))
     system.GetInputPort("status").FixValue(context, DispatchStatus())
     return system, context, Simulator(system, context)
 
@@ -517,17 +520,17 @@ def test_agent_stops_deciding_at_the_step_budget_and_after_a_place(kin):
     assert out(system, context, "action").seq == 1  # the episode's final action is done
 
 
-def test_agent_gives_the_policy_the_observation_of_its_inputs(kin):
+def test_agent_gives_a_privileged_policy_the_ground_truth_of_its_inputs(kin):
     recorder = _Recorder()
     seen = []
 
-    class Policy:
-        def decide(self, observation):
-            seen.append(observation)
+    class Expert:
+        def decide_privileged(self, obs):
+            seen.append(obs)
             return PICK_REPLY
 
     x = robot_x(base=(1.0, 2.0, 0.3), head=(0.1, 0.7))
-    system, context, simulator = make_agent(kin, Policy(), on_decision=recorder, x=x)
+    system, context, simulator = make_agent(kin, Expert(), on_decision=recorder, x=x)
     frame = _scene_frame(1, np.eye(4), 2.5)
     system.GetInputPort("scene_frames").FixValue(context, PoseGraph(frames=[frame]))
     advance(simulator, 0.01)

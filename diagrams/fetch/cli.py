@@ -12,7 +12,6 @@
 """
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
@@ -102,19 +101,12 @@ def export_owmm(*, episodes: int, split: str, out: Path, scenario_name: str = "p
                         Image.fromarray(f.rgb).save(img_dir / f"frame_{f.index}.png")
                 ego = img_dir / f"ego_{action.seq:02d}.png"
                 Image.fromarray(obs.rgb).save(ego)
-                history = obs.status.history[-1] if obs.status.history else ""
-                summary = ""
-                if samples:
-                    try:
-                        summary = json.loads(samples[-1]["conversations"][1]["value"])["summarization"]
-                    except (ValueError, KeyError):
-                        summary = ""
                 images = [str((img_dir / f"frame_{k}.png").relative_to(out)) for k in range(1, 9)]
                 images.append(str(ego.relative_to(out)))
                 samples.append({
                     "id": f"{split}_{seed}_{action.seq:02d}", "image": images,
                     "conversations": [
-                        {"from": "human", "value": build_prompt(episode.instruction, (summary + " " + history).strip())},
+                        {"from": "human", "value": build_prompt(episode.instruction, obs.observation.history_text())},
                         {"from": "gpt", "value": action.reply}]})
 
             s = run_episode(episode=episode, scenario=scenario, on_decision=on_decision)

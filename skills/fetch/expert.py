@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from skills.fetch.geometry import Intrinsics, project
-from skills.fetch.policies import Observation
+from skills.fetch.policies import PrivilegedObservation
 from vlm.fetch.owmm_schema import pixels_to_box
 
 REACH = 0.80  # base-to-target horizontal distance under which the expert manipulates [m]
@@ -37,7 +37,10 @@ def label_box(label: np.ndarray, value: int) -> tuple[tuple[int, int, int, int],
 
 
 class ExpertPolicy:
-    """Gold actions from ground truth. Constructed by the station builder."""
+    """Gold actions from ground truth. Constructed by the station builder. A privileged
+    policy (skills/fetch/policies.PrivilegedPolicy): it has no `decide(Observation)`."""
+
+    name = "expert"
 
     def __init__(self, *, episode, plant, object_bodies, furniture_bodies, intrinsics: Intrinsics,
                  place_spot, fetch_instance):
@@ -56,12 +59,12 @@ class ExpertPolicy:
         self.names = dict(obj=obj.name, rec=episode.start_receptacle, goal=episode.goal_receptacle)
 
     # -- ground truth -------------------------------------------------------------------
-    def _truth(self, obs: Observation):
+    def _truth(self, obs: PrivilegedObservation):
         self._plant.SetPositionsAndVelocities(self._context, obs.world_state)
         p_obj = self._plant.EvalBodyPoseInWorld(self._context, self._target).translation()
         return p_obj, obs.robot_q[:3]
 
-    def holding(self, obs: Observation) -> bool:
+    def holding(self, obs: PrivilegedObservation) -> bool:
         return bool(obs.status.holding)
 
     # -- boxes ----------------------------------------------------------------------------
@@ -83,7 +86,7 @@ class ExpertPolicy:
         return pixels_to_box(u1, v1, u2, v2, self._K.width, self._K.height)
 
     # -- policy ---------------------------------------------------------------------------
-    def decide(self, obs: Observation) -> str:
+    def decide_privileged(self, obs: PrivilegedObservation) -> str:
         p_obj, base = self._truth(obs)
         status = obs.status
         g = obs.pose_graph

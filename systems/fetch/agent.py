@@ -1,6 +1,11 @@
 """OwmmAgent: the decision-point agent (a LeafSystem). When the dispatcher is idle it gathers
 the observation (instruction, eight scene frames, head RGB-D, text history), asks its
 policy for one reply, parses it with vlm/fetch/owmm_schema.py and publishes the AgentAction.
+
+The observation boundary (skills/fetch/policies.py): a policy with `decide_privileged` (the
+scripted expert) gets a PrivilegedObservation (label image, plant state, pose graph, status);
+any other policy gets only the Observation, and the label and world-state inputs are not
+even evaluated for it.
 """
 from __future__ import annotations
 
@@ -10,7 +15,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
 
 from models.fetch.robot import FetchKinematics
-from skills.fetch.policies import Observation
+from skills.fetch.policies import PrivilegedObservation, is_privileged, make_observation
 from skills.fetch.pose_graph import PoseGraph
 from skills.fetch.types import AgentAction, DispatchStatus
 from vlm.fetch.owmm_schema import parse_reply
@@ -37,7 +42,8 @@ class OwmmAgent(LeafSystem):
     `scene_frames` is the episode's PoseGraph (frozen; in the diagram a ConstantValueSource
     named "scene_frames"); when it is not connected, the constructor's `pose_graph` is used
     (standalone tests). The policy is a constructor member; `on_decision(observation,
-    action)` is an optional recorder hook.
+    action)` is an optional recorder hook; it gets the PrivilegedObservation (with
+    `label` and `world_state` None for a policy that is not privileged).
     """
 
     def __init__(self, *, policy, instruction: str, pose_graph: PoseGraph | None = None,
@@ -51,7 +57,10 @@ class OwmmAgent(LeafSystem):
         self._nq = kinematics.plant.num_positions()
         self._max_steps = max_steps
         self._on_decision = on_decision
+        self._privileged = is_privileged(policy)
         self._state = self.DeclareAbstractState(AbstractValue.Make(AgentAction()))
+        # The policy's own summarization of each decision so far (its text memory).
+        self._summaries = self.DeclareAbstractState(AbstractValue.Make(()))
         self._rgb = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U()))
         self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F()))
         self._label = self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I()))
@@ -96,20 +105,28 @@ class OwmmAgent(LeafSystem):
         if status.busy or status.seq != last.seq or status.placed or last.seq >= self._max_steps:
             return EventStatus.DidNothing()
         x = np.asarray(self._robot_state.Eval(context))
-        obs = Observation(
-            step=last.seq + 1, time=context.get_time(), instruction=self._instruction,
-            rgb=np.asarray(self._rgb.Eval(context).data)[:, :, :3].copy(),
-            depth=np.asarray(self._depth.Eval(context).data)[:, :, 0].copy(),
-            label=np.asarray(self._label.Eval(context).data)[:, :, 0].copy(),
+        graph = self._graph_of(context)
+        summaries = context.get_abstract_state(self._summaries).get_value()
+        obs = make_observation(
+            step=last.seq + 1, instruction=self._instruction, frames=graph.frames,
+            rgb=np.asarray(self._rgb.Eval(context).data)[:, :, :3],
+            depth=np.asarray(self._depth.Eval(context).data)[:, :, 0],
+            outcomes=status.history, summaries=summaries)
+        full = PrivilegedObservation(
+            observation=obs, time=context.get_time(),
+            label=np.asarray(self._label.Eval(context).data)[:, :, 0].copy() if self._privileged else None,
             X_WC=self._kin.X_WC(x[:self._nq]).GetAsMatrix4(), robot_q=x[:self._nq].copy(),
-            world_state=np.asarray(self._world_state.Eval(context)).copy(),
-            pose_graph=self._graph_of(context), status=status)
+            world_state=np.asarray(self._world_state.Eval(context)).copy() if self._privileged else None,
+            pose_graph=graph, status=status)
         try:
-            reply = self._policy.decide(obs)
+            reply = self._policy.decide_privileged(full) if self._privileged else self._policy.decide(obs)
         except Exception as e:  # a broken policy is an invalid reply, not a crash
             reply = f"<policy error: {type(e).__name__}: {e}>"
-        action = AgentAction(seq=last.seq + 1, reply=str(reply), parsed=parse_reply(reply), time=context.get_time())
+        parsed = parse_reply(reply)
+        action = AgentAction(seq=last.seq + 1, reply=str(reply), parsed=parsed, time=context.get_time())
         if self._on_decision is not None:
-            self._on_decision(obs, action)
+            self._on_decision(full, action)
         state.get_mutable_abstract_state(self._state).set_value(action)
+        state.get_mutable_abstract_state(self._summaries).set_value(
+            tuple(summaries) + (parsed.summarization if parsed.ok else "",))
         return EventStatus.Succeeded()
