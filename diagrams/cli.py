@@ -15,6 +15,7 @@ from pathlib import Path
 from common.errors import UserError
 from common.options import MAX_STEPS_MAX, check_duration, check_int, check_seed
 from scenarios.catalog import all_scenarios, resolve
+from scenarios.fetch.schema import AGENT_SPEC_HELP
 
 
 def cmd_list(args) -> int:
@@ -142,7 +143,7 @@ def register(subparsers) -> None:
                     "objects shifted M metres in a seeded direction, a soft foam obstacle in the hand's path; "
                     "repeatable, combinable (scenarios/g1/perturbation.py)")
     fetch = p.add_argument_group("fetch/... scenarios")
-    fetch.add_argument("--agent", default=None, help="the deciding agent: expert or replay (default: the scenario's)")
+    fetch.add_argument("--agent", default=None, help="the deciding agent: " + AGENT_SPEC_HELP + " (default: the scenario's)")
     fetch.add_argument("--max-steps", type=int, default=None, help="decision limit per episode")
     p.set_defaults(func=cmd_run)
 

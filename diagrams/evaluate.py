@@ -29,6 +29,7 @@ from pathlib import Path
 from common.errors import UserError
 from common.evaluation import evaluate
 from common.options import MAX_STEPS_MAX, SEED_MAX, check_duration, check_int
+from scenarios.fetch.schema import AGENT_SPEC_HELP
 
 log = logging.getLogger(__name__)
 
@@ -252,6 +253,6 @@ def register(subparsers) -> None:
                     help="model error the controller does not know: height=M, shift=M, obstacle (as in `run`)")
     g1.add_argument("--duration", type=float, help="simulated seconds per run")
     fetch = p.add_argument_group("fetch/... scenarios")
-    fetch.add_argument("--agent", help="expert or replay (default: the scenario's)")
+    fetch.add_argument("--agent", help="the deciding agent: " + AGENT_SPEC_HELP + " (default: the scenario's)")
     fetch.add_argument("--max-steps", type=int, help="decision limit per episode")
     p.set_defaults(func=cmd_eval)

@@ -29,7 +29,6 @@ from models.fetch.robot import (
 )
 from scenarios.fetch.homes import single_table_episode
 from skills.fetch.geometry import Intrinsics, estimate_grasp, head_look_at
-from skills.fetch.policies import ReplayPolicy
 from skills.fetch.pose_graph import FrameSpec, PoseGraph, SceneFrame
 from skills.fetch.types import (
     AgentAction,
@@ -40,6 +39,7 @@ from skills.fetch.types import (
 from systems.fetch.agent import OwmmAgent
 from systems.fetch.dispatcher import ActionDispatcher
 from systems.fetch.monitor import EpisodeMonitor
+from vlm.fetch.observation import ReplayPolicy
 from vlm.fetch.owmm_schema import (
     ParsedAction,
     ParseError,

@@ -11,7 +11,7 @@ import numpy as np
 from diagrams.fetch.run import run_episode
 from scenarios.fetch.homes import make_episode, single_table_episode
 from scenarios.fetch.schema import FetchScenario
-from skills.fetch.policies import ReplayPolicy
+from vlm.fetch.observation import ReplayPolicy
 
 
 def reply(action, info):

@@ -9,8 +9,8 @@ from pydrake.math import RigidTransform
 from diagrams.fetch.pipeline import build_fetch_pipeline
 from scenarios.fetch.homes import single_table_episode
 from scenarios.fetch.schema import FetchScenario
-from skills.fetch.policies import ReplayPolicy
 from skills.fetch.types import AgentAction, DispatchStatus, StageFlags
+from vlm.fetch.observation import ReplayPolicy
 
 
 @pytest.fixture(scope="module")

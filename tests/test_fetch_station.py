@@ -11,7 +11,7 @@ from diagrams.fetch.pipeline import build_fetch_pipeline
 from diagrams.fetch.station import INPUTS, OUTPUTS, FetchStation
 from scenarios.fetch.homes import single_table_episode
 from scenarios.fetch.schema import FetchScenario
-from skills.fetch.policies import ReplayPolicy
+from vlm.fetch.observation import ReplayPolicy
 
 
 def small_scenario():

@@ -19,11 +19,10 @@ from scenarios.fetch.schema import FetchScenario
 
 
 def make_policy(scenario: FetchScenario):
-    if scenario.agent == "expert":
-        return "expert"
-    from skills.fetch.policies import ReplayPolicy
+    """The scenario's agent (vlm/fetch/agents.py): "expert" (built by the pipeline) or a policy."""
+    from vlm.fetch.agents import make_policy as make
 
-    return ReplayPolicy(scenario.replies)
+    return make(scenario.agent, replies=scenario.replies)
 
 
 
@@ -68,6 +67,9 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
             with open(out_dir / "steps.jsonl", "a") as fh:
                 append_jsonl(fh, entry)
 
+    from vlm.fetch.agents import agent_name
+
+    summary_agent = scenario.agent if policy is None else agent_name(policy)
     meshcat = visualizer = context = None
     ports = None
     stage = "build"
@@ -81,6 +83,7 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
 
             meshcat = Meshcat()
         policy = policy if policy is not None else make_policy(scenario)
+        summary_agent = agent_name(policy)
         pipeline = build_fetch_pipeline(episode=episode, scenario=scenario, policy=policy, meshcat=meshcat,
                                         on_decision=on_decision)
         diagram, visualizer = pipeline.diagram, pipeline.visualizer
@@ -128,7 +131,7 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
         sim_time = context.get_time() if context is not None else 0.0
         summary = {"seed": episode.seed, "instruction": episode.instruction,
                    "target": episode.target_object.name, "start_receptacle": episode.start_receptacle,
-                   "goal_receptacle": episode.goal_receptacle, "status": status}
+                   "goal_receptacle": episode.goal_receptacle, "agent": summary_agent, "status": status}
         evaluated = None
         if ports is not None:
             try:

@@ -36,6 +36,65 @@ SCENARIO_DIR = REPO / "scenarios" / "fetch"
 HEAD_CAMERA_FRAME = "fetch::fetch::head_camera_rgb_optical_frame"
 
 
+AGENT_KINDS = ("expert", "replay", "embedded", "hf", "openai")
+# Options each kind accepts after its target ("key=value", comma-separated).
+AGENT_OPTIONS = {
+    "expert": (), "replay": (),
+    "embedded": ("threads",),
+    "hf": ("template", "trust_remote_code", "max_new_tokens", "threads", "image_size"),
+    "openai": ("model", "template", "timeout", "max_tokens", "api_key_env", "image_size"),
+}
+AGENT_SPEC_HELP = ("expert | replay | embedded[:WEIGHTS] | hf:DIR[,template=FILE][,trust_remote_code=1]"
+                   "[,max_new_tokens=N] | openai:URL[,model=NAME][,template=FILE][,timeout=S]")
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """A parsed `agent` string: kind (one of AGENT_KINDS), target (weights file, model
+    directory or server URL; "" when none) and options (key -> text)."""
+
+    kind: str
+    target: str = ""
+    options: tuple[tuple[str, str], ...] = ()
+
+    def option(self, key: str, default: str | None = None) -> str | None:
+        return dict(self.options).get(key, default)
+
+
+def parse_agent_spec(text: str, *, file: str = "--agent", field: str = "agent") -> AgentSpec:
+    """`embedded`, `hf:DIR,template=FILE`, `openai:http://host:8000/v1,model=NAME`, ... ->
+    AgentSpec; a one-line UserError naming the file and field otherwise. Options follow the
+    target after commas (a target cannot contain a comma)."""
+    text = str(text).strip()
+    kind, sep, rest = text.partition(":")
+    if kind not in AGENT_KINDS:
+        raise UserError(f"{file}: {field}: unknown agent {text!r}; expected {AGENT_SPEC_HELP}")
+    if kind in ("expert", "replay"):
+        if sep:
+            raise UserError(f"{file}: {field}: {kind} takes no target or options (got {text!r})")
+        return AgentSpec(kind)
+    parts = rest.split(",") if sep else [""]
+    target, options = parts[0].strip(), []
+    if kind in ("hf", "openai") and not target:
+        what = "a model directory" if kind == "hf" else "a server URL"
+        raise UserError(f"{file}: {field}: {kind}: needs {what} ({AGENT_SPEC_HELP})")
+    if kind == "openai" and not target.startswith(("http://", "https://")):
+        raise UserError(f"{file}: {field}: openai: the server URL must start with http:// or https:// "
+                        f"(got {target!r})")
+    for part in parts[1:]:
+        key, eq, value = part.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise UserError(f"{file}: {field}: option {part!r} is not key=value")
+        if key not in AGENT_OPTIONS[kind]:
+            known = ", ".join(AGENT_OPTIONS[kind]) or "none"
+            raise UserError(f"{file}: {field}: {kind} has no option {key!r} (known: {known})")
+        if key in dict(options):
+            raise UserError(f"{file}: {field}: option {key} given twice")
+        options.append((key, value.strip()))
+    return AgentSpec(kind, target, tuple(options))
+
+
 def default_head_camera() -> CameraConfig:
     """Drake's CameraConfig for the head RGB-D camera (applied with ApplyCameraConfig):
     640 x 480, vertical field of view 50 deg (the MJCF's head_camera_rgb fovy), clipping
@@ -101,7 +160,9 @@ class FetchScenario:
     camera: CameraConfig = field(default_factory=default_head_camera)
     # PD gains of every actuated joint.
     gains: FetchGains = field(default_factory=FetchGains)
-    # Agent: "expert" (scripted, reads ground truth) or "replay" (replies from `replies`).
+    # Agent (AGENT_SPEC_HELP): "expert" (scripted, reads ground truth), "replay" (replies
+    # from `replies`), "embedded[:WEIGHTS]" (the network trained here), "hf:DIR[,options]"
+    # (a local transformers checkpoint), "openai:URL[,options]" (an OpenAI-compatible server).
     agent: str = "expert"
     # Replies for the "replay" agent, one per decision (used by tests and demos).
     replies: list[str] = field(default_factory=list)
@@ -161,7 +222,7 @@ def check_values(s: FetchScenario, *, file: str) -> None:
     """Finite numbers, ranges, counts and camera sizes of a typed Fetch scenario; one line
     naming the field."""
     string(s.layout, file=file, field="layout", choices=("generated", "single_table"))
-    string(s.agent, file=file, field="agent", choices=("expert", "replay"))
+    parse_agent_spec(string(s.agent, file=file, field="agent"), file=file, field="agent")
     integer(s.seed, file=file, field="seed", lo=0, hi=MAX_SEED)
     if s.num_objects != -1:
         integer(s.num_objects, file=file, field="num_objects (-1: drawn from the seed)", lo=1, hi=20)

@@ -1,4 +1,6 @@
-"""What a Fetch agent sees and how it answers.
+"""What a Fetch agent sees and how it answers (the privileged half; the Observation and the
+Policy protocol are in vlm/fetch/observation.py, below this floor, so that the VLM backends
+can use them).
 
 Two interfaces, kept apart on purpose:
 
@@ -27,54 +29,10 @@ import numpy as np
 
 from skills.fetch.pose_graph import PoseGraph
 from skills.fetch.types import DispatchStatus
+from vlm.fetch.observation import FrameView, Observation, Policy, make_observation
 
-
-def _frozen(a) -> np.ndarray:
-    a = np.array(a, copy=True)
-    a.setflags(write=False)
-    return a
-
-
-@dataclass(frozen=True, kw_only=True, eq=False)
-class FrameView:
-    """What the agent sees of one pre-mapped scene frame: its id (Image-k) and its RGB."""
-
-    index: int
-    rgb: np.ndarray  # (H, W, 3) uint8, read-only
-
-
-@dataclass(frozen=True, kw_only=True, eq=False)
-class Observation:
-    """Everything a learned or external policy may look at for one decision."""
-
-    # Decision number, 1-based.
-    step: int
-    instruction: str
-    # The scene frames in their id order (Image-1 .. Image-8).
-    frames: tuple[FrameView, ...]
-    # Head camera: RGB (H, W, 3) uint8 and depth (H, W) float32 [m] (inf where nothing).
-    rgb: np.ndarray
-    depth: np.ndarray
-    # One line per finished action, oldest first ("Step k: ACTION -> OUTCOME").
-    outcomes: tuple[str, ...] = ()
-    # The agent's own summarization of each previous decision, oldest first ("" for an
-    # invalid reply).
-    summaries: tuple[str, ...] = ()
-
-    def history_text(self) -> str:
-        """The history line of OWMM-Agent's prompt: the last summarization and the last
-        action's outcome ("" at the first decision)."""
-        last_summary = self.summaries[-1] if self.summaries else ""
-        last_outcome = self.outcomes[-1] if self.outcomes else ""
-        return " ".join(s for s in (last_summary, last_outcome) if s)
-
-
-def make_observation(*, step: int, instruction: str, frames, rgb, depth, outcomes=(), summaries=()) -> Observation:
-    """An Observation with read-only copies of its arrays. `frames`: objects with `index` and
-    `rgb` (pose-graph SceneFrames or FrameViews); only those two are kept."""
-    return Observation(step=int(step), instruction=str(instruction),
-                       frames=tuple(FrameView(index=int(f.index), rgb=_frozen(f.rgb)) for f in frames),
-                       rgb=_frozen(rgb), depth=_frozen(depth), outcomes=tuple(outcomes), summaries=tuple(summaries))
+__all__ = ["FrameView", "Observation", "Policy", "PrivilegedObservation", "PrivilegedPolicy", "is_privileged",
+           "make_observation"]
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -114,12 +72,6 @@ class PrivilegedObservation:
 
 
 @runtime_checkable
-class Policy(Protocol):
-    def decide(self, observation: Observation) -> str:
-        ...
-
-
-@runtime_checkable
 class PrivilegedPolicy(Protocol):
     def decide_privileged(self, obs: PrivilegedObservation) -> str:
         ...
@@ -127,18 +79,3 @@ class PrivilegedPolicy(Protocol):
 
 def is_privileged(policy) -> bool:
     return callable(getattr(policy, "decide_privileged", None))
-
-
-class ReplayPolicy:
-    """Replies from a list, in order; "" once the list is exhausted (an invalid reply)."""
-
-    name = "replay"
-
-    def __init__(self, replies):
-        self._replies = list(replies)
-        self._i = 0
-
-    def decide(self, observation: Observation) -> str:
-        r = self._replies[self._i] if self._i < len(self._replies) else ""
-        self._i += 1
-        return r
