@@ -44,8 +44,9 @@ AGENT_OPTIONS = {
     "hf": ("template", "trust_remote_code", "max_new_tokens", "threads", "image_size"),
     "openai": ("model", "template", "timeout", "max_tokens", "api_key_env", "image_size"),
 }
-AGENT_SPEC_HELP = ("expert | replay | embedded[:WEIGHTS] | hf:DIR[,template=FILE][,trust_remote_code=1]"
-                   "[,max_new_tokens=N] | openai:URL[,model=NAME][,template=FILE][,timeout=S]")
+AGENT_SPEC_HELP = ("expert | replay | embedded[:WEIGHTS][,threads=N] | hf:DIR[,template=FILE][,trust_remote_code=1]"
+                   "[,max_new_tokens=N][,threads=N][,image_size=PX] | openai:URL[,model=NAME][,template=FILE]"
+                   "[,timeout=S][,max_tokens=N][,api_key_env=VAR][,image_size=PX]")
 
 
 @dataclass(frozen=True)
