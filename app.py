@@ -38,6 +38,7 @@ COMMAND_MODULES = [
     "diagrams.g1.cli",
     "diagrams.g1.calibrate",
     "rag.cli",
+    "diagrams.datasets",
     "vlm.cli",
     "diagrams.fetch.cli",
     "diagrams.evaluate",

@@ -1,6 +1,8 @@
 """`app.py dataset | train | perceive`: the G1 perception front end's commands.
 
-    dataset --n N --seed S --out DIR      rendered images + ground-truth answers (vlm/g1/dataset.py)
+    dataset [g1] --n N --seed S --out DIR rendered images + ground-truth answers (vlm/g1/dataset.py);
+                                          the handler is `cmd_dataset` here, the command is
+                                          registered by diagrams/datasets.py (with `dataset fetch`)
     train --data DIR [DIR ...] --val DIR  trains the embedded model (vlm/train.py)
     perceive IMAGE [IMAGE ...] [--vlm embedded|hf:DIR] [--trust-remote-code]
         one JSON line per image, in order:
@@ -36,19 +38,6 @@ MIN_CONFIDENCE = 0.5
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("dataset", help="render randomized G1 head-camera images with ground-truth answers")
-    p.add_argument("--n", type=int, required=True, help="number of images (one per seed)")
-    p.add_argument("--seed", type=int, required=True, help="first seed (see vlm/g1/seeds.py for the split ranges)")
-    p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--recipe", default="in_distribution",
-                   help="how scenes are composed (vlm/g1/compose.py RECIPES; default in_distribution, "
-                        "the training mixture)")
-    p.add_argument("--full", action="store_true", help="also keep the full-size renders in DIR/full/")
-    p.add_argument("--render-scale", type=float, default=1.0,
-                   help="render at this fraction of the station camera's 640 x 480 (default 1; 0.5 is ~2x "
-                        "faster, the model input is 160 x 120 either way)")
-    p.set_defaults(func=cmd_dataset)
-
     p = subparsers.add_parser("train", help="train the embedded yes/no VLM (writes models/vlm/)")
     p.add_argument("--data", nargs="+", required=True, metavar="DIR", help="training dataset directories")
     p.add_argument("--val", nargs="+", required=True, metavar="DIR", help="held-out dataset directories")

@@ -113,13 +113,8 @@ class FetchStation(Diagram):
         # the render-only world. The images go to the systems through ports only: the LCM
         # bus is a no-op bus, so ApplyCameraConfig adds no image publishers.
         self.render_plant, self.render_scene_graph = add_render_world(builder, plant, episode)
-        self.render_scene_graph.AddRenderer(scenario.camera.renderer_name,
-                                            MakeRenderEngineVtk(RenderEngineVtkParams()))
-        lcm_buses = ApplyLcmBusConfig({scenario.camera.lcm_bus: None}, builder)
-        ApplyCameraConfig(config=scenario.camera, builder=builder, lcm_buses=lcm_buses, plant=self.render_plant,
-                          scene_graph=self.render_scene_graph)
-        self.camera = builder.GetSubsystemByName(f"rgbd_sensor_{scenario.camera.name}")
-        self.intrinsics = Intrinsics.from_camera_info(self.camera.default_color_render_camera().core().intrinsics())
+        self.camera, self.intrinsics = add_head_camera(builder, self.render_plant, self.render_scene_graph,
+                                                       scenario)
 
         # Joint-level control: the plant's PD actuators track the desired state; gravity
         # compensation (on the robot-only control plant) adds the feed-forward torques. Both
@@ -189,12 +184,91 @@ class FetchStation(Diagram):
             CollisionFilterDeclaration().ExcludeWithin(GeometrySet(ids)))
 
 
+class FetchRenderWorld:
+    """The station's head camera and render-only world without the physics: the same models
+    in the same order (so the same state layout and render labels as FetchStation's plant),
+    the same renderer and CameraConfig, posed from a world state on an input port. For the
+    kinematic episode generator (diagrams/fetch/kinematic_episode.py), which poses the robot
+    and the objects itself and renders the views an episode's agent would see.
+
+    `diagram` (name "fetch_render_world"):
+
+    .. pydrake_system::
+
+        name: fetch_render_world
+        input_ports:
+        - world_state
+        output_ports:
+        - head_camera_color_image
+        - head_camera_depth_image
+        - head_camera_label_image
+
+    `world_state` is the world plant's [q; v] (FetchStation's `world_state` layout). Members:
+    `plant` (the render plant, continuous; its default positions hold the objects' initial
+    poses), `fetch`, `furniture_bodies`, `object_bodies`, `camera`, `intrinsics`, `episode`.
+    (A plain holder, not a Diagram subclass: a Diagram subclass holding its own subsystems
+    in Python attributes is never freed, about 20 MB per episode.)
+    """
+
+    def __init__(self, *, episode: Episode, scenario: FetchScenario):
+        self.episode = episode
+        builder = DiagramBuilder()
+        plant, sg, to_pose, self.fetch, self.furniture_bodies, self.object_bodies = make_render_world(builder, episode)
+        for o in episode.objects:
+            f = episode.home.furniture_named(o.receptacle)
+            plant.SetDefaultFloatingBaseBodyPose(self.object_bodies[o.body], object_initial_pose(o, f.height))
+        self.plant = plant
+        self.camera, self.intrinsics = add_head_camera(builder, plant, sg, scenario)
+        builder.ExportInput(to_pose.get_input_port(), "world_state")
+        builder.ExportOutput(self.camera.color_image_output_port(), "head_camera_color_image")
+        builder.ExportOutput(self.camera.depth_image_32F_output_port(), "head_camera_depth_image")
+        builder.ExportOutput(self.camera.label_image_output_port(), "head_camera_label_image")
+        self.diagram = builder.Build()
+        self.diagram.set_name("fetch_render_world")
+
+
 # ----------------------------------------------------------------------------------------------
 def _body_names(plant) -> list[tuple[str, str]]:
     """(model instance, body) names in body-index order: what the render labels (body
     indices) mean."""
     bodies = [plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies())]
     return [(plant.GetModelInstanceName(b.model_instance()), b.name()) for b in bodies]
+
+
+def add_head_camera(builder, render_plant, render_sg, scenario: FetchScenario):
+    """The head RGB-D camera (scenario.camera: Drake's CameraConfig) on a "vtk" renderer in
+    the render-only world; returns (RgbdSensor, Intrinsics). The images go to the systems
+    through ports only: the LCM bus is a no-op bus, so ApplyCameraConfig adds no image
+    publishers."""
+    render_sg.AddRenderer(scenario.camera.renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
+    lcm_buses = ApplyLcmBusConfig({scenario.camera.lcm_bus: None}, builder)
+    ApplyCameraConfig(config=scenario.camera, builder=builder, lcm_buses=lcm_buses, plant=render_plant,
+                      scene_graph=render_sg)
+    camera = builder.GetSubsystemByName(f"rgbd_sensor_{scenario.camera.name}")
+    return camera, Intrinsics.from_camera_info(camera.default_color_render_camera().core().intrinsics())
+
+
+def make_render_world(builder, episode: Episode):
+    """The render-only world of add_render_world, not yet connected: a plant with the Fetch,
+    the home and the objects (no proximity geometry), its SceneGraph "render_scene_graph"
+    and the MultibodyPositionToGeometryPose "render_poses" whose input (the world plant's
+    state [q; v]) poses it. The home and the objects get no collision geometry, the robot's
+    loses its proximity role (nothing queries contact here). Returns (plant, scene_graph, render_poses, fetch instance,
+    {furniture name: body}, {object body name: body})."""
+    render_plant = MultibodyPlant(0.0)
+    render_sg = builder.AddNamedSystem("render_scene_graph", SceneGraph())
+    render_plant.RegisterAsSourceForSceneGraph(render_sg)
+    fetch = add_fetch(render_plant)
+    furniture = add_home(render_plant, episode.home, collision=False)
+    objects = add_objects(render_plant, episode.objects, collision=False)
+    render_plant.Finalize()
+    source = render_plant.get_source_id()
+    for g in render_sg.model_inspector().GetAllGeometryIds(Role.kProximity):
+        render_sg.RemoveRole(source, g, Role.kProximity)
+    to_pose = builder.AddNamedSystem("render_poses", MultibodyPositionToGeometryPose(
+        render_plant, input_multibody_state=True))
+    builder.Connect(to_pose.get_output_port(), render_sg.get_source_pose_port(source))
+    return render_plant, render_sg, to_pose, fetch, furniture, objects
 
 
 def add_render_world(builder, plant, episode: Episode) -> tuple[MultibodyPlant, SceneGraph]:
@@ -209,22 +283,10 @@ def add_render_world(builder, plant, episode: Episode) -> tuple[MultibodyPlant, 
     render-only plant whose geometry poses come from `MultibodyPositionToGeometryPose` on
     the simulation plant's state; that chain is evaluated only when a camera renders. The
     render world has no proximity geometry (nothing queries contact in it)."""
-    render_plant = MultibodyPlant(0.0)
-    render_sg = builder.AddNamedSystem("render_scene_graph", SceneGraph())
-    render_plant.RegisterAsSourceForSceneGraph(render_sg)
-    add_fetch(render_plant)
-    add_home(render_plant, episode.home)
-    add_objects(render_plant, episode.objects)
-    render_plant.Finalize()
+    render_plant, render_sg, to_pose, *_ = make_render_world(builder, episode)
     if render_plant.GetPositionNames() != plant.GetPositionNames():
         raise RuntimeError("the render plant's positions differ from the simulation plant's")
     if _body_names(render_plant) != _body_names(plant):
         raise RuntimeError("the render plant's bodies (render labels) differ from the simulation plant's")
-    source = render_plant.get_source_id()
-    for g in render_sg.model_inspector().GetAllGeometryIds(Role.kProximity):
-        render_sg.RemoveRole(source, g, Role.kProximity)
-    to_pose = builder.AddNamedSystem("render_poses", MultibodyPositionToGeometryPose(
-        render_plant, input_multibody_state=True))
     builder.Connect(plant.get_state_output_port(), to_pose.get_input_port())
-    builder.Connect(to_pose.get_output_port(), render_sg.get_source_pose_port(source))
     return render_plant, render_sg

@@ -64,11 +64,13 @@ def _furniture_parts(f: Furniture) -> list[tuple[tuple[float, float, float], tup
 
 
 
-def add_home(plant, home: Home) -> dict[str, object]:
-    """Floor, walls and furniture (welded bodies); returns {furniture name: body}."""
+def add_home(plant, home: Home, *, collision: bool = True) -> dict[str, object]:
+    """Floor, walls and furniture (welded bodies); returns {furniture name: body}. Without
+    `collision` only the visual geometry (a render-only world)."""
     world = plant.world_body()
     props = _rigid_props()
-    plant.RegisterCollisionGeometry(world, RigidTransform(), HalfSpace(), "floor", props)
+    if collision:
+        plant.RegisterCollisionGeometry(world, RigidTransform(), HalfSpace(), "floor", props)
     x0, y0, x1, y1 = home.bounds
     plant.RegisterVisualGeometry(world, RigidTransform([(x0 + x1) / 2, (y0 + y1) / 2, -0.01]),
                                  Box(x1 - x0 + 2, y1 - y0 + 2, 0.02), "ground_visual", [0.35, 0.35, 0.33, 1])
@@ -81,7 +83,8 @@ def add_home(plant, home: Home) -> dict[str, object]:
     plant.WeldFrames(plant.world_frame(), walls.body_frame())
     for k, (cx, cy, sx, sy) in enumerate(home.walls):
         X = RigidTransform([cx, cy, WALL_HEIGHT / 2])
-        plant.RegisterCollisionGeometry(walls, X, Box(sx, sy, WALL_HEIGHT), f"wall_{k}", props)
+        if collision:
+            plant.RegisterCollisionGeometry(walls, X, Box(sx, sy, WALL_HEIGHT), f"wall_{k}", props)
         plant.RegisterVisualGeometry(walls, X, Box(sx, sy, WALL_HEIGHT), f"wall_{k}", [0.92, 0.91, 0.88, 1])
     bodies = {}
     for f in home.furniture:
@@ -90,7 +93,8 @@ def add_home(plant, home: Home) -> dict[str, object]:
                          RigidTransform(RollPitchYaw(0, 0, f.yaw), [f.x, f.y, 0.0]))
         for k, (p, size, rgb) in enumerate(_furniture_parts(f)):
             X = RigidTransform(list(p))
-            plant.RegisterCollisionGeometry(body, X, Box(*size), f"{f.name}_{k}", props)
+            if collision:
+                plant.RegisterCollisionGeometry(body, X, Box(*size), f"{f.name}_{k}", props)
             plant.RegisterVisualGeometry(body, X, Box(*size), f"{f.name}_{k}", [*rgb, 1])
         bodies[f.name] = body
     return bodies
@@ -106,8 +110,9 @@ def object_shape(o: PlacedObject):
 
 
 
-def add_objects(plant, objects, *, hydroelastic: set[str] = frozenset()) -> dict[str, object]:
-    """Free bodies for the pickable objects; returns {body name: body}.
+def add_objects(plant, objects, *, hydroelastic: set[str] = frozenset(), collision: bool = True) -> dict[str, object]:
+    """Free bodies for the pickable objects; returns {body name: body} (without `collision`,
+    only their visual geometry).
 
     Objects named in `hydroelastic` get compliant-hydroelastic contact (the task's target:
     a contact patch against the fingers); the others use point contact, which costs about
@@ -127,7 +132,8 @@ def add_objects(plant, objects, *, hydroelastic: set[str] = frozenset()) -> dict
         AddContactMaterial(dissipation=5.0, friction=OBJECT_FRICTION, properties=props)
         if o.body in hydroelastic:
             AddCompliantHydroelasticProperties(resolution_hint=0.02, hydroelastic_modulus=2e6, properties=props)
-        plant.RegisterCollisionGeometry(body, RigidTransform(), shape, o.body, props)
+        if collision:
+            plant.RegisterCollisionGeometry(body, RigidTransform(), shape, o.body, props)
         plant.RegisterVisualGeometry(body, RigidTransform(), shape, o.body, [*o.rgb, 1])
         bodies[o.body] = body
     return bodies

@@ -297,10 +297,13 @@ class OccupancyGrid:
         """True if no cell of `grid` (default: not free) lies on the segment a-b."""
         bad = ~self.free if grid is None else grid
         n = max(2, int(np.linalg.norm(np.subtract(b, a)) / (0.5 * self.res)) + 1)
-        for t in np.linspace(0.0, 1.0, n):
-            if bad[self.cell(np.asarray(a) + t * (np.asarray(b) - np.asarray(a)))]:
-                return False
-        return True
+        # The cells of the n points a + t (b - a), t = linspace(0, 1, n): `cell` of each
+        # point, vectorised (the same float operations).
+        a2, b2 = np.asarray(a, dtype=float)[:2], np.asarray(b, dtype=float)[:2]
+        pts = a2 + np.linspace(0.0, 1.0, n)[:, None] * (b2 - a2)
+        i = np.clip(np.floor((pts[:, 0] - self.x0) / self.res).astype(int), 0, self.nx - 1)
+        j = np.clip(np.floor((pts[:, 1] - self.y0) / self.res).astype(int), 0, self.ny - 1)
+        return not bool(bad[i, j].any())
 
 
 def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
@@ -393,6 +396,10 @@ def _place_furniture(home_rooms, walls, rng, doors=()) -> list[Furniture] | None
     placed: list[Furniture] = []
     names_used: dict[str, int] = {}
     wall_boxes = [(cx - sx / 2, cy - sy / 2, cx + sx / 2, cy + sy / 2) for cx, cy, sx, sy in walls]
+    wall_polys = [np.array([(wb[0], wb[1]), (wb[2], wb[1]), (wb[2], wb[3]), (wb[0], wb[3])]) for wb in wall_boxes]
+    door_polys = [np.array([(cx - sx / 2, cy - sy / 2), (cx + sx / 2, cy - sy / 2),
+                            (cx + sx / 2, cy + sy / 2), (cx - sx / 2, cy + sy / 2)]) for cx, cy, sx, sy in doors]
+    placed_polys: list[tuple[np.ndarray, np.ndarray]] = []  # (padded footprint, access strip) of each placed piece
 
     def footprint_poly(f: Furniture, pad=0.0):
         return f.corners(pad)
@@ -408,24 +415,21 @@ def _place_furniture(home_rooms, walls, rng, doors=()) -> list[Furniture] | None
                 return True
             if poly[:, 1].min() < y0 - 1e-6 or poly[:, 1].max() > y1 + 1e-6:
                 return True
-        for g in placed:
-            gb, ga = _rect_of(g, 0.05, 0.0), _access_rect(g)
+        for gb, ga in placed_polys:
             for p in (box, acc):
                 for q in (gb, ga):
                     if p is acc and q is ga:
                         continue  # access strips may overlap
                     if _polys_overlap(p, q):
                         return True
-        for cx, cy, sx, sy in doors:
-            dpoly = np.array([(cx - sx / 2, cy - sy / 2), (cx + sx / 2, cy - sy / 2),
-                              (cx + sx / 2, cy + sy / 2), (cx - sx / 2, cy + sy / 2)])
+        for dpoly in door_polys:
             if _polys_overlap(box, dpoly):
                 return True
-        for wb in wall_boxes:
-            wpoly = np.array([(wb[0], wb[1]), (wb[2], wb[1]), (wb[2], wb[3]), (wb[0], wb[3])])
+        inner = _rect_of(f, -0.01, 0.0)
+        for wpoly in wall_polys:
             if _polys_overlap(acc, wpoly):
                 return True
-            if _polys_overlap(_rect_of(f, -0.01, 0.0), wpoly):
+            if _polys_overlap(inner, wpoly):
                 return True
         return False
 
@@ -461,6 +465,7 @@ def _place_furniture(home_rooms, walls, rng, doors=()) -> list[Furniture] | None
                               color=_vary(kind.color, rng))
                 if not overlaps(f):
                     placed.append(f)
+                    placed_polys.append((_rect_of(f, 0.05, 0.0), _access_rect(f)))
                     names_used[name] = names_used.get(name, 0) + 1
                     ok = True
                     break

@@ -1,15 +1,20 @@
 """The Fetch arm's pick and place plans, plain Python: the arm's parameters (ArmParams), the
-phase sequences of a pick and a place (plan_pick, plan_place) and the height the swing in
-and out must clear (pre_height). systems/fetch/arm.py (FetchArm) executes them.
+phase sequences of a pick and a place (plan_pick, plan_place), the height the swing in
+and out must clear (pre_height), and the IK search that turns an ArmCommand into a plan or
+a failure text (solve_arm_command). systems/fetch/arm.py (FetchArm) executes the plans; the
+kinematic episode generator (skills/fetch/kinematic.py) uses the search's yaw and verdict.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from models.fetch.robot import CARRY, FINGER_CLOSED, FINGER_OPEN
-from skills.fetch.types import ArmPhase
+from skills.fetch import outcomes
+from skills.fetch.geometry import yaw_near
+from skills.fetch.types import ArmCommand, ArmPhase
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,3 +104,72 @@ def pre_height(params: ArmParams, target_z: float, clear_z: float | None, low_be
 def _smooth(tau: float) -> float:
     tau = min(max(tau, 0.0), 1.0)
     return 3 * tau ** 2 - 2 * tau ** 3
+
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArmSolution:
+    # Tool yaw of the top-down orientation [rad] (on failure: the first candidate).
+    yaw: float
+    # The phases (empty on failure) and the failure outcome text ("" on success).
+    plan: tuple[ArmPhase, ...] = ()
+    failure: str = ""
+    # The tool target of the descend / lower phase (pick: the grasp point; place: the
+    # release point) in W [m].
+    target: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+def solve_arm_command(kin, params: ArmParams, cmd: ArmCommand, q, *, finger_gap: float) -> ArmSolution:
+    """The IK search of a pick or place: tool yaw candidates (a pick's commanded yaw, the
+    equivalent nearest the base's, the same turned by pi, then the base's), a pre-pose raised
+    over an obstacle beside the target (else the nominal one), the target itself, and the
+    lift / retreat height; `kin` a FetchKinematics, `q` the robot's positions (JOINTS order),
+    `finger_gap` the smaller finger opening [m] (a place with an empty gripper fails)."""
+    base_yaw = float(q[kin.q_index["base_yaw_joint"]])
+    yaws = [base_yaw]
+    if cmd.kind == "pick" and cmd.yaw is not None:
+        # The equivalent grasp with the least wrist turn, then the same grasp turned by pi
+        # (the wrist roll may run out of range one way), then the base's yaw (a grasp off
+        # the object's axis beats none).
+        y0 = yaw_near(float(cmd.yaw), base_yaw)
+        yaws = [y0, y0 + (math.pi if y0 < base_yaw else -math.pi), base_yaw]
+    if cmd.kind == "pick":
+        target = np.asarray(cmd.p_W, dtype=float)
+        # The lowest part swinging over an obstacle: the open fingertips on the way in,
+        # the object's bottom on the way out.
+        low_below_tool = params.fingertip_below_tool
+        low_when_lifted = max(cmd.grip_above_bottom, params.fingertip_below_tool)
+    elif cmd.kind == "place":
+        if finger_gap < params.empty_gap:
+            return ArmSolution(yaw=yaws[0], failure=outcomes.PLACE_GRIPPER_EMPTY)
+        target = np.asarray(cmd.p_W, dtype=float) + (0, 0, cmd.grip_above_bottom + params.release_clearance)
+        # ... the held object's bottom on the way in, the fingertips on the way out.
+        low_below_tool = max(cmd.grip_above_bottom, params.fingertip_below_tool)
+        low_when_lifted = params.fingertip_below_tool
+    else:
+        return ArmSolution(yaw=yaws[0], failure=f"arm: unknown command {cmd.kind!r}")
+    raised = pre_height(params, float(target[2]), cmd.clear_z, low_below_tool)
+    nominal = float(target[2] + params.approach_height)
+    found = None
+    for yaw in yaws:
+        # A pre-pose raised over an obstacle first; out of reach, the nominal one.
+        for pre_z in ([raised, nominal] if raised > nominal else [nominal]):
+            q_pre = kin.solve_tool_ik(q, (target[0], target[1], pre_z), yaw)
+            if q_pre is not None:
+                break
+        q_low = kin.solve_tool_ik(q, target, yaw, q_seed8=q_pre) if q_pre is not None else None
+        if q_low is not None:
+            found = (yaw, pre_z, q_pre)
+            break
+    where = tuple(float(v) for v in target)
+    if found is None:
+        return ArmSolution(yaw=yaws[0], failure=outcomes.arm_out_of_reach(cmd.kind, target), target=where)
+    yaw, pre_z, q_pre = found
+    # The lift / retreat: over the obstacle with what hangs under the tool then, if the
+    # arm reaches that high; else as high as the pre-pose.
+    lift_z = max(pre_z, pre_height(params, float(target[2]), cmd.clear_z, low_when_lifted))
+    if lift_z > pre_z and kin.solve_tool_ik(q, (target[0], target[1], lift_z), yaw, q_seed8=q_pre) is None:
+        lift_z = pre_z
+    plan = (plan_pick(params, target, q_pre, lift_z=lift_z) if cmd.kind == "pick"
+            else plan_place(params, target, q_pre, lift_z=lift_z))
+    return ArmSolution(yaw=float(yaw), plan=plan, target=where)

@@ -58,10 +58,14 @@ def backproject(K: Intrinsics, X_WC: np.ndarray, u: float, v: float, depth: floa
 def backproject_image(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, u1, v1, u2, v2) -> np.ndarray:
     """All valid pixels of a pixel box -> Nx3 world points."""
     d = depth[v1:v2, u1:u2]
-    vv, uu = np.mgrid[v1:v2, u1:u2]
-    ok = np.isfinite(d) & (d > 0.05) & (d < 20.0)
-    d, uu, vv = d[ok], uu[ok], vv[ok]
-    p_C = np.stack([(uu - K.cx) / K.fx * d, (vv - K.cy) / K.fy * d, d], axis=1)
+    # (NaN and inf fail the range test; the pixels in row-major order, as a boolean mask
+    # of the box gives them.)
+    vv, uu = np.nonzero((d > 0.05) & (d < 20.0))
+    d = d[vv, uu]
+    p_C = np.empty((len(d), 3))
+    p_C[:, 0] = ((np.arange(u1, u2) - K.cx) / K.fx)[uu] * d
+    p_C[:, 1] = ((np.arange(v1, v2) - K.cy) / K.fy)[vv] * d
+    p_C[:, 2] = d
     return p_C @ X_WC[:3, :3].T + X_WC[:3, 3]
 
 

@@ -6,6 +6,7 @@ systems/fetch/navigation.py (FetchNavigation) runs it.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -86,6 +87,14 @@ class GridPlanner:
         wd = self.wall_distance[: nx_c * k, : ny_c * k].reshape(nx_c, k, ny_c, k).min(axis=(1, 3))
         pen = (wall_penalty * np.clip(1.0 - wd / wall_clearance, 0.0, 1.0) if wall_clearance > 0
                else np.zeros_like(wd))
+        self._pen = pen
+
+    @functools.cached_property
+    def graph(self) -> nx.Graph:
+        """The planning graph, built on first use (the kinematic generator needs only the goal
+        spot, goal_point, which does not)."""
+        free, pen = self.free, self._pen
+        nx_c, ny_c = free.shape
         g = nx.Graph()
         I, J = (a.astype(int) for a in np.nonzero(free))
         g.add_nodes_from(zip(I.tolist(), J.tolist()))
@@ -97,10 +106,45 @@ class GridPlanner:
             g.add_weighted_edges_from(
                 (a, b, float(c)) for a, b, c in zip(zip(I[ok].tolist(), J[ok].tolist()),
                                                      zip(I2[ok].tolist(), J2[ok].tolist()), cost.tolist()))
-        self.graph = g
-        # The home's navigable area: the largest connected component (a start outside the
-        # graph snaps to it, never to an isolated pocket).
-        self.main = max(nx.connected_components(g), key=len) if g.number_of_nodes() else set()
+        return g
+
+    @functools.cached_property
+    def main(self) -> set:
+        """The home's navigable area: the largest connected component of the graph (a start
+        outside the graph snaps to it, never to an isolated pocket)."""
+        g = self.graph
+        return max(nx.connected_components(g), key=len) if g.number_of_nodes() else set()
+
+    @functools.cached_property
+    def _components(self) -> tuple[np.ndarray, int]:
+        """Connected components of the free cells, 8-connected as the graph's edges: (label
+        per cell, 0 where not free; the label of the largest component, 0 if none)."""
+        from scipy.ndimage import label
+
+        labels, n = label(self.free, structure=np.ones((3, 3), dtype=bool))
+        if n == 0:
+            return labels, 0
+        sizes = np.bincount(labels.ravel())[1:]
+        return labels, int(np.argmax(sizes)) + 1
+
+    def goal_point(self, p_start, p_target, *, max_goal_distance: float = 2.5) -> np.ndarray | None:
+        """The point `plan` ends at (the centre of the goal cell of goal_for, from the same
+        start cell) without planning the path: the connected components come from labelling
+        the free cells (the graph's 8-connectivity), not from the graph. None where `plan`
+        returns None."""
+        labels, main = self._components
+        start = self.cell(p_start)
+        if not self.free[start]:
+            if main == 0:
+                return None
+            cells = np.argwhere(labels == main)
+            centres = np.stack([self.x0 + (cells[:, 0] + 0.5) * self.res, self.y0 + (cells[:, 1] + 0.5) * self.res], 1)
+            start = tuple(int(v) for v in cells[int(np.argmin(np.linalg.norm(centres - np.asarray(p_start[:2]), axis=1)))])
+            if np.linalg.norm(self.point(start) - np.asarray(p_start[:2])) > 0.5:
+                return None
+        reachable = np.argwhere(labels == labels[start])
+        goal = self.goal_for(start, p_target, max_goal_distance, reachable=reachable)
+        return None if goal is None else self.point(goal)
 
     def point(self, ij) -> np.ndarray:
         return np.array([self.x0 + (ij[0] + 0.5) * self.res, self.y0 + (ij[1] + 0.5) * self.res])
@@ -117,11 +161,14 @@ class GridPlanner:
         centres = np.stack([self.x0 + (nodes[:, 0] + 0.5) * self.res, self.y0 + (nodes[:, 1] + 0.5) * self.res], 1)
         return tuple(int(v) for v in nodes[int(np.argmin(np.linalg.norm(centres - np.asarray(p[:2]), axis=1)))])
 
-    def goal_for(self, start: tuple[int, int], p_target, max_distance: float) -> tuple[int, int] | None:
+    def goal_for(self, start: tuple[int, int], p_target, max_distance: float, *,
+                 reachable=None) -> tuple[int, int] | None:
         """The reachable free node nearest to the target, seen from the target without
         crossing a wall (so not the other side of a wall); with a goal wall clearance, one
-        clear of the walls at most `goal_slack` farther instead of one close to a wall."""
-        reachable = nx.node_connected_component(self.graph, start)
+        clear of the walls at most `goal_slack` farther instead of one close to a wall.
+        `reachable`: the nodes of start's component (default: from the graph)."""
+        if reachable is None:
+            reachable = nx.node_connected_component(self.graph, start)
         nodes = np.array(list(reachable))
         centres = np.stack([self.x0 + (nodes[:, 0] + 0.5) * self.res, self.y0 + (nodes[:, 1] + 0.5) * self.res], 1)
         d = np.linalg.norm(centres - np.asarray(p_target[:2]), axis=1)

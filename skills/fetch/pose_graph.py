@@ -149,6 +149,19 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def frame_positions(spec: FrameSpec, q, q_index: dict) -> np.ndarray:
+    """The robot's positions (JOINTS order) for rendering a frame: `q` (the station's default
+    positions) with the frame's base pose, the arm tucked, its torso and head."""
+    q = np.array(q, dtype=float)
+    qi = q_index
+    q[qi["base_x_joint"]], q[qi["base_y_joint"]], q[qi["base_yaw_joint"]] = spec.base
+    for n, v in zip(ARM8, TUCK):
+        q[qi[n]] = v
+    q[qi["torso_lift_joint"]] = spec.torso
+    q[qi["head_pan_joint"]], q[qi["head_tilt_joint"]] = spec.head
+    return q
+
+
 def render_pose_graph(station, specs: list[FrameSpec], *, kinematics) -> PoseGraph:
     """Renders each frame with the station's head camera (its exported image ports), the
     robot standing at the frame's pose with the arm tucked, in a scratch context of the
@@ -163,12 +176,7 @@ def render_pose_graph(station, specs: list[FrameSpec], *, kinematics) -> PoseGra
     qi = kinematics.q_index
     frames = []
     for k, spec in enumerate(specs, start=1):
-        q = plant.GetPositions(pc, fetch).copy()
-        q[qi["base_x_joint"]], q[qi["base_y_joint"]], q[qi["base_yaw_joint"]] = spec.base
-        for n, v in zip(ARM8, TUCK):
-            q[qi[n]] = v
-        q[qi["torso_lift_joint"]] = spec.torso
-        q[qi["head_pan_joint"]], q[qi["head_tilt_joint"]] = spec.head
+        q = frame_positions(spec, plant.GetPositions(pc, fetch), qi)
         plant.SetPositions(pc, fetch, q)
         rgb = np.array(color.Eval(context).data)[:, :, :3].copy()
         depth = np.array(depth_port.Eval(context).data)[:, :, 0].copy()

@@ -1,7 +1,7 @@
 """FetchArm: the pick / place phase sequencer for the Fetch arm (a LeafSystem).
 
-When a new ArmCommand arrives it plans the phases (skills/fetch/arm.py: plan_pick,
-plan_place, pre_height) and then, phase by phase, moves the torso + arm in joint space
+When a new ArmCommand arrives it plans the phases (skills/fetch/arm.py: solve_arm_command,
+the IK search over yaws and pre-pose heights, then plan_pick / plan_place) and then, phase by phase, moves the torso + arm in joint space
 between postures or the tool in straight Cartesian lines through Drake's
 DifferentialInverseKinematicsIntegrator (approach, descend, lift), and commands the fingers.
 
@@ -16,7 +16,6 @@ when, after lifting, the fingers are still held apart by something (propriocepti
 """
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -32,8 +31,8 @@ from models.fetch.robot import (
     FetchKinematics,
     tool_rotation,
 )
-from skills.fetch.arm import ArmParams, _smooth, plan_pick, plan_place, pre_height
-from skills.fetch.geometry import yaw_near
+from skills.fetch import outcomes
+from skills.fetch.arm import ArmParams, _smooth, solve_arm_command
 from skills.fetch.types import ArmCommand, ArmPhase, ArmState
 
 
@@ -126,55 +125,11 @@ class FetchArm(LeafSystem):
 
     def _start(self, cmd: ArmCommand, x, t, s: ArmState, context) -> ArmState:
         q = x[:self._nq]
-        base_yaw = float(q[self._kin.q_index["base_yaw_joint"]])
-        yaws = [base_yaw]
-        if cmd.kind == "pick" and cmd.yaw is not None:
-            # The equivalent grasp with the least wrist turn, then the same grasp turned by pi
-            # (the wrist roll may run out of range one way), then the base's yaw (a grasp off
-            # the object's axis beats none).
-            y0 = yaw_near(float(cmd.yaw), base_yaw)
-            yaws = [y0, y0 + (math.pi if y0 < base_yaw else -math.pi), base_yaw]
-        base = replace(s, seq=cmd.seq, kind=cmd.kind, yaw=yaws[0], result="", success=False)
-        if cmd.kind == "pick":
-            target = np.asarray(cmd.p_W, dtype=float)
-            # The lowest part swinging over an obstacle: the open fingertips on the way in,
-            # the object's bottom on the way out.
-            low_below_tool = self._p.fingertip_below_tool
-            low_when_lifted = max(cmd.grip_above_bottom, self._p.fingertip_below_tool)
-        elif cmd.kind == "place":
-            if min(float(x[i]) for i in self._if) < self._p.empty_gap:
-                return replace(base, active=False, result="place failed: the gripper is empty (the object was dropped)")
-            target = np.asarray(cmd.p_W, dtype=float) + (0, 0, cmd.grip_above_bottom + self._p.release_clearance)
-            # ... the held object's bottom on the way in, the fingertips on the way out.
-            low_below_tool = max(cmd.grip_above_bottom, self._p.fingertip_below_tool)
-            low_when_lifted = self._p.fingertip_below_tool
-        else:
-            return replace(base, active=False, result=f"arm: unknown command {cmd.kind!r}")
-        raised = pre_height(self._p, float(target[2]), cmd.clear_z, low_below_tool)
-        nominal = float(target[2] + self._p.approach_height)
-        found = None
-        for yaw in yaws:
-            # A pre-pose raised over an obstacle first; out of reach, the nominal one.
-            for pre_z in ([raised, nominal] if raised > nominal else [nominal]):
-                q_pre = self._kin.solve_tool_ik(q, (target[0], target[1], pre_z), yaw)
-                if q_pre is not None:
-                    break
-            q_low = self._kin.solve_tool_ik(q, target, yaw, q_seed8=q_pre) if q_pre is not None else None
-            if q_low is not None:
-                found = (yaw, pre_z, q_pre)
-                break
-        if found is None:
-            return replace(base, active=False,
-                           result=f"{cmd.kind} failed: the point ({target[0]:.2f}, {target[1]:.2f}, {target[2]:.2f}) is out of the arm's reach")
-        yaw, pre_z, q_pre = found
-        # The lift / retreat: over the obstacle with what hangs under the tool then, if the
-        # arm reaches that high; else as high as the pre-pose.
-        lift_z = max(pre_z, pre_height(self._p, float(target[2]), cmd.clear_z, low_when_lifted))
-        if lift_z > pre_z and self._kin.solve_tool_ik(q, (target[0], target[1], lift_z), yaw, q_seed8=q_pre) is None:
-            lift_z = pre_z
-        plan = (plan_pick(self._p, target, q_pre, lift_z=lift_z) if cmd.kind == "pick"
-                else plan_place(self._p, target, q_pre, lift_z=lift_z))
-        s = replace(base, yaw=yaw, plan=plan, index=0, active=True)
+        sol = solve_arm_command(self._kin, self._p, cmd, q, finger_gap=min(float(x[i]) for i in self._if))
+        base = replace(s, seq=cmd.seq, kind=cmd.kind, yaw=sol.yaw, result="", success=False)
+        if sol.failure:
+            return replace(base, active=False, result=sol.failure)
+        s = replace(base, plan=sol.plan, index=0, active=True)
         return self._enter(s, 0, x, t, context)
 
     def _enter(self, s: ArmState, index: int, x, t, context) -> ArmState:
@@ -202,7 +157,7 @@ class FetchArm(LeafSystem):
             if min(gaps) < self._p.empty_gap:
                 # Nothing held: open, go back to the tuck and report.
                 fail = (ArmPhase(kind="joint", name="stow", q_to=CARRY, gripper=FINGER_OPEN),)
-                s = replace(s, plan=s.plan[:s.index + 1] + fail, result="pick failed: the gripper closed on nothing",
+                s = replace(s, plan=s.plan[:s.index + 1] + fail, result=outcomes.PICK_CLOSED_ON_NOTHING,
                             success=False)
         if t - s.t_phase < ph.duration:
             return s
@@ -220,9 +175,9 @@ class FetchArm(LeafSystem):
         if s.result:  # a failure message was set on the way
             return replace(s, index=len(s.plan), active=False)
         if s.kind == "pick":
-            msg = "pick succeeded: holding the object"
+            msg = outcomes.PICK_SUCCEEDED
         else:
-            msg = "place succeeded: the object was released"
+            msg = outcomes.PLACE_SUCCEEDED
         return replace(s, index=len(s.plan), active=False, result=msg, success=True)
 
     # -- outputs --------------------------------------------------------------------------

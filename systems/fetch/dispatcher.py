@@ -22,6 +22,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
 from models.fetch.robot import FetchKinematics
+from skills.fetch import outcomes
 from skills.fetch.geometry import (
     Intrinsics,
     box_centre_point,
@@ -29,6 +30,7 @@ from skills.fetch.geometry import (
     estimate_place,
     obstacle_height,
 )
+from skills.fetch.outcomes import describe
 from skills.fetch.pose_graph import PoseGraph
 from skills.fetch.types import (
     AgentAction,
@@ -50,15 +52,6 @@ class _Active(Immutable):
     text: str = ""
     # Pick: grasp height above the surface, handed to the place later.
     grip_above_bottom: float = 0.0
-
-
-def describe(action: AgentAction) -> str:
-    p = action.parsed
-    if p is None or isinstance(p, ParseError):
-        return "invalid reply"
-    if p.action == "search_scene_frame":
-        return f"search_scene_frame({p.frame})"
-    return f"{p.action}([{', '.join(f'{v:g}' for v in p.box)}])"
 
 
 class ActionDispatcher(LeafSystem):
@@ -151,7 +144,7 @@ class ActionDispatcher(LeafSystem):
 
     # -- starting an action ---------------------------------------------------------------
     def _finish(self, state, status: DispatchStatus, action_seq: int, text: str, key: tuple, outcome: str, **changes):
-        line = f"Step {action_seq}: {text} -> {outcome}"
+        line = outcomes.history_line(action_seq, text, outcome)
         new = replace(status, seq=action_seq, busy=False, outcome=outcome, history=status.history + (line,),
                       keys=status.keys + (key,), **changes)
         state.get_mutable_abstract_state(self._status).set_value(new)
@@ -175,7 +168,7 @@ class ActionDispatcher(LeafSystem):
         text = describe(action)
         p = action.parsed
         if p is None or isinstance(p, ParseError):
-            msg = p.message if p is not None else "invalid reply: nothing to parse"
+            msg = p.message if p is not None else outcomes.NOTHING_TO_PARSE
             key = p.key() if p is not None else ("invalid", "none")
             self._finish(state, status, action.seq, text, key, msg, reference_frame=status.reference_frame)
             return
@@ -183,23 +176,23 @@ class ActionDispatcher(LeafSystem):
         if p.action == "search_scene_frame":
             frame = self._graph_of(context).frame(p.frame)
             if frame is None:
-                self._finish(state, status, action.seq, text, key, f"failed: there is no scene frame {p.frame}")
+                self._finish(state, status, action.seq, text, key, outcomes.no_scene_frame(p.frame))
                 return
             self._finish(state, status, action.seq, text, key,
-                         f"retrieved scene frame {p.frame}; the next nav_to_point box refers to Image-{p.frame}",
+                         outcomes.retrieved_frame(p.frame),
                          reference_frame=p.frame)
             return
         if p.action == "nav_to_point":
             frame = self._graph_of(context).frame(status.reference_frame) if status.reference_frame else None
             if frame is not None:
-                X_WC, depth, where = frame.X_WC, frame.depth, f"scene frame {frame.index}"
+                X_WC, depth, where = frame.X_WC, frame.depth, outcomes.scene_frame_name(frame.index)
             else:
                 X_WC, depth = self._ego(context)
-                where = "the current view"
+                where = outcomes.CURRENT_VIEW
             point = box_centre_point(self._K, X_WC, depth, p.box)
             if point is None:
                 self._finish(state, status, action.seq, text, key,
-                             f"navigation failed: no depth at the box centre in {where}", reference_frame=0)
+                             outcomes.nav_no_depth(where), reference_frame=0)
                 return
             cmd = NavCommand(seq=action.seq, p_W=tuple(float(v) for v in point))
             state.get_mutable_abstract_state(self._nav).set_value(cmd)
@@ -207,14 +200,14 @@ class ActionDispatcher(LeafSystem):
             return
         if p.action == "pick":
             if status.holding:
-                self._finish(state, status, action.seq, text, key, "pick failed: already holding an object")
+                self._finish(state, status, action.seq, text, key, outcomes.PICK_ALREADY_HOLDING)
                 return
             X_WC, depth = self._ego(context)
             g = estimate_grasp(self._K, X_WC, depth, p.box, base_yaw=self._base_yaw(context),
                                robot_xy=self._base_xy(context))
             if g is None:
                 self._finish(state, status, action.seq, text, key,
-                             "pick failed: nothing stands out of a surface inside the box")
+                             outcomes.PICK_NOTHING_STANDS_OUT)
                 return
             cmd = ArmCommand(seq=action.seq, kind="pick", p_W=g.p_WG, yaw=g.yaw, clear_z=g.clear_z,
                              grip_above_bottom=g.p_WG[2] - g.surface_z)
@@ -224,12 +217,12 @@ class ActionDispatcher(LeafSystem):
             return
         if p.action == "place":
             if not status.holding:
-                self._finish(state, status, action.seq, text, key, "place failed: the robot is not holding anything")
+                self._finish(state, status, action.seq, text, key, outcomes.PLACE_NOT_HOLDING)
                 return
             X_WC, depth = self._ego(context)
             pt = estimate_place(self._K, X_WC, depth, p.box)
             if pt is None:
-                self._finish(state, status, action.seq, text, key, "place failed: no depth at the box centre")
+                self._finish(state, status, action.seq, text, key, outcomes.PLACE_NO_DEPTH)
                 return
             clear_z = obstacle_height(self._K, X_WC, depth, pt, robot_xy=self._base_xy(context))
             cmd = ArmCommand(seq=action.seq, kind="place", p_W=pt, grip_above_bottom=status.grip_above_bottom,

@@ -12,6 +12,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from models.fetch.robot import BASE, HEAD, JOINTS
+from skills.fetch import outcomes
 from skills.fetch.geometry import head_look_at
 from skills.fetch.navigation import (
     GridPlanner,
@@ -102,7 +103,7 @@ class FetchNavigation(LeafSystem):
         pts = self._planner.plan(q[:2], target, max_goal_distance=self._p.max_goal_distance)
         if pts is None:
             return replace(s, seq=cmd.seq, segments=(), hold=tuple(q), active=False,
-                           result="navigation failed: no reachable free spot near the point", success=False)
+                           result=outcomes.NAV_NO_SPOT, success=False)
         end = pts[-1]
         d = target[:2] - end
         final_yaw = math.atan2(d[1], d[0]) if np.linalg.norm(d) > 0.05 else q[2]
@@ -124,10 +125,10 @@ class FetchNavigation(LeafSystem):
         err_head = float(np.max(np.abs(head - np.asarray(s.head_final))))
         if err_p < self._p.tol_position and err_yaw < self._p.tol_yaw and err_head < self._p.tol_head:
             return replace(s, active=False, success=True,
-                           result=f"navigation succeeded: base at ({q[0]:.2f}, {q[1]:.2f}) facing the point")
+                           result=outcomes.nav_succeeded(q[0], q[1]))
         if t > end.t1 + self._p.settle_timeout:
             return replace(s, active=False, success=False,
-                           result=f"navigation failed: base stopped {err_p:.2f} m from the planned spot")
+                           result=outcomes.nav_stopped(err_p))
         return s
 
     def _calc_base(self, context, output: BasicVector):
