@@ -41,6 +41,7 @@ COMMAND_MODULES = [
     "diagrams.datasets",
     "vlm.cli",
     "diagrams.fetch.cli",
+    "vlm.fetch.agent_cli",
     "diagrams.evaluate",
 ]
 

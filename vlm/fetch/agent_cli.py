@@ -1,0 +1,65 @@
+"""`app.py train-agent`: trains the Fetch's embedded OWMM agent (vlm/fetch/train_agent.py).
+
+    train-agent --data DIR [DIR ...] (--val DIR [DIR ...] | --holdout FRACTION)
+                [--epochs N] [--batch B] [--lr LR] [--seed S] [--threads T]
+                [--out FILE] [--card FILE] [--max-hours H]
+
+Reads the decision datasets of `app.py dataset fetch` (vlm/fetch/dataset.py), logs per-epoch
+train / held-out losses and held-out accuracies, and writes, only at the end, the weights
+(default models/fetch/owmm_embedded.safetensors) and the model card (default
+models/fetch/OWMM_MODEL_CARD.md). Prints one summary line.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from common.errors import UserError
+from common.options import check_float, check_int, check_seed
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("train-agent", help="train the Fetch's embedded OWMM agent (writes models/fetch/)")
+    p.add_argument("--data", nargs="+", required=True, metavar="DIR", help="training dataset directories")
+    p.add_argument("--val", nargs="+", metavar="DIR", help="held-out dataset directories")
+    p.add_argument("--holdout", type=float, metavar="FRACTION",
+                   help="instead of --val: hold out this fraction of the --data episodes (the highest seeds)")
+    p.add_argument("--epochs", type=int, default=12)
+    p.add_argument("--batch", type=int, default=64, help="decisions per batch")
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2, help="torch threads (at most 2 on this machine)")
+    p.add_argument("--out", metavar="FILE", help="weights file (default models/fetch/owmm_embedded.safetensors)")
+    p.add_argument("--card", metavar="FILE", help="model card (default models/fetch/OWMM_MODEL_CARD.md)")
+    p.add_argument("--max-hours", type=float, metavar="H", help="stop training after this long (then evaluate and write)")
+    p.set_defaults(func=cmd_train_agent)
+
+
+def cmd_train_agent(args) -> int:
+    from vlm.fetch.embedded_agent import CARD, WEIGHTS
+    from vlm.fetch.train_agent import train
+
+    check_int(args.epochs, "--epochs", lo=1, hi=1000)
+    check_int(args.batch, "--batch", lo=1, hi=4096)
+    check_float(args.lr, "--lr", lo=0.0, hi=1.0, lo_open=True)
+    check_seed(args.seed)
+    check_int(args.threads, "--threads", lo=1, hi=64)
+    check_float(args.max_hours, "--max-hours", lo=0.0, hi=1000.0, lo_open=True)
+    check_float(args.holdout, "--holdout", lo=0.0, hi=0.9, lo_open=True)
+    if bool(args.val) == (args.holdout is not None):
+        raise UserError("train-agent: give exactly one of --val DIR or --holdout FRACTION")
+    out = Path(args.out) if args.out else WEIGHTS
+    meta = train(data=[Path(d) for d in args.data], val=[Path(d) for d in args.val] if args.val else None,
+                 holdout=args.holdout, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed,
+                 threads=min(2, args.threads), out=out, card=Path(args.card) if args.card else CARD,
+                 max_hours=args.max_hours)
+    v = meta["val_metrics"]
+
+    def pct(x):
+        return "n/a" if x is None else f"{100 * x:.1f} %"
+
+    ce = "n/a" if v["box_centre_error"] is None else f"{v['box_centre_error']:.0f}"
+    iou = "n/a" if v["box_iou"] is None else f"{v['box_iou']:.3f}"
+    print(f"trained in {meta['train_seconds'] / 60:.1f} min (best epoch {meta['best_epoch']}); held-out: action "
+          f"{pct(v['action_accuracy'])}, frame {pct(v['frame_accuracy'])}, box IoU {iou}, centre error {ce}, "
+          f"decision {pct(v['decision_accuracy'])}; wrote {out}")
+    return 0
