@@ -128,9 +128,9 @@ def _run_g1(spec: dict) -> dict:
 
 
 def _run_fetch(spec: dict) -> dict:
-    from diagrams.fetch.cli import _episode
     from diagrams.fetch.run import run_episode
     from scenarios.catalog import resolve
+    from scenarios.fetch.homes import scenario_episode
     from scenarios.fetch.schema import load_scenario
 
     overrides = {"seed": spec["seed"]}
@@ -138,7 +138,7 @@ def _run_fetch(spec: dict) -> dict:
         if spec.get(key) is not None:
             overrides[key] = spec[key]
     scenario = load_scenario(resolve(spec["scenario"]).path, overrides=overrides)
-    summary = dict(run_episode(episode=_episode(scenario, scenario.seed), scenario=scenario))
+    summary = dict(run_episode(episode=scenario_episode(scenario, scenario.seed), scenario=scenario))
     summary.pop("history", None)
     if summary.get("error") == "":
         summary.pop("error")

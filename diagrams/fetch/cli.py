@@ -20,20 +20,10 @@ from pathlib import Path
 from common.errors import UserError
 from common.options import check_int
 from common.paths import REPO
+from scenarios.fetch.homes import scenario_episode
 
 ROOT = REPO
 log = logging.getLogger("fetch")
-
-
-def _episode(scenario, seed: int):
-    from scenarios.fetch.homes import make_episode, single_table_episode
-
-    if scenario.layout == "single_table":
-        return single_table_episode()
-    try:
-        return make_episode(seed, num_objects=None if scenario.num_objects < 0 else scenario.num_objects)
-    except RuntimeError as e:
-        raise UserError(f"seed {seed}: {e}") from None
 
 
 def run_fetch(name, args) -> int:
@@ -54,7 +44,7 @@ def run_fetch(name, args) -> int:
     if scenario.layout == "single_table" and getattr(args, "seed", None) is not None:
         raise UserError(f"{ref.name}: --seed does not apply (layout single_table is one fixed room)")
     stem = path.stem
-    episode = _episode(scenario, scenario.seed)
+    episode = scenario_episode(scenario, scenario.seed)
     out = getattr(args, "record", None)
     out_dir = Path(out) if out else ROOT / "out" / "fetch" / f"{stem}_{episode.seed}"
     log.info("%s seed %d: %s", ref.name, episode.seed, episode.instruction)

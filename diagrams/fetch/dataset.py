@@ -25,6 +25,7 @@ from pathlib import Path
 
 from common.errors import UserError
 from common.evaluation import thread_env
+from scenarios.fetch.homes import scenario_episode
 
 log = logging.getLogger("fetch.dataset")
 SCENARIO = "pick_place"
@@ -34,17 +35,6 @@ def _scenario(name: str):
     from scenarios.fetch.schema import load_scenario, scenario_path
 
     return load_scenario(scenario_path(name), overrides={"agent": "expert"})
-
-
-def _episode(scenario, seed: int):
-    from scenarios.fetch.homes import make_episode, single_table_episode
-
-    if scenario.layout == "single_table":
-        return single_table_episode()
-    try:
-        return make_episode(seed, num_objects=None if scenario.num_objects < 0 else scenario.num_objects)
-    except RuntimeError as e:
-        raise UserError(f"seed {seed}: {e}") from None
 
 
 def sample_meta(result, d) -> dict:
@@ -71,7 +61,7 @@ def episode_samples(seed: int, scenario_name: str = SCENARIO, *, image_size=None
     t0, c0 = time.perf_counter(), time.process_time()
     scenario = _scenario(scenario_name)
     try:
-        result = run_kinematic_episode(episode=_episode(scenario, seed), scenario=scenario)
+        result = run_kinematic_episode(episode=scenario_episode(scenario, seed), scenario=scenario)
     except Exception as e:  # noqa: BLE001 - one broken episode is skipped (and listed), not the batch
         first = (str(e).strip().splitlines() or [""])[0]
         log.warning("seed %d: %s: %s", seed, type(e).__name__, first)

@@ -676,3 +676,17 @@ def single_table_episode(*, object_shape: str = "cylinder", object_xy=(2.72, 2.5
     return Episode(seed=0, home=home, objects=(obj,), target="object_0", start_receptacle="kitchen table",
                    goal_receptacle="kitchen shelf", instruction="Move the red mug from the kitchen table to the kitchen shelf.",
                    start_pose=tuple(float(v) for v in start_pose))
+
+
+def scenario_episode(scenario, seed: int) -> "Episode":
+    """The episode a Fetch scenario (its `layout`, `num_objects`) runs for `seed`; a seed no
+    home can be generated for is a one-line UserError."""
+    from common.errors import UserError
+
+    if scenario.layout == "single_table":
+        return single_table_episode()
+    try:
+        return make_episode(seed, num_objects=None if scenario.num_objects < 0 else scenario.num_objects)
+    except RuntimeError as e:
+        raise UserError(f"seed {seed}: {e}") from None
+
