@@ -53,7 +53,9 @@ def table(rows: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=100)
-    ap.add_argument("--split", default="test", choices=["train", "val", "test"])
+    from scenarios.fetch.homes import SPLIT_BASE
+
+    ap.add_argument("--split", default="test", choices=list(SPLIT_BASE))
     ap.add_argument("--offset", type=int, default=0, help="skip this many seeds of the split")
     ap.add_argument("--seeds", type=int, nargs="+", default=None,
                     help="run exactly these episode seeds (instead of --episodes / --split / --offset)")

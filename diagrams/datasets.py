@@ -3,7 +3,7 @@ the Fetch's generator needs its station).
 
     dataset [g1] --n N --seed S --out DIR [--recipe NAME] [--full] [--render-scale F]
         G1 head-camera renders + ground-truth answers (vlm/g1/dataset.py; vlm/cli.py: cmd_dataset)
-    dataset fetch --episodes N [--split train|val|test] [--offset K] [--workers W]
+    dataset fetch --episodes N [--split train|val|test|test_unseen] [--offset K] [--workers W]
                   [--scenario NAME] --out DIR
         Fetch decision samples from the kinematic expert (diagrams/fetch/dataset.py) in the
         vlm/fetch/dataset.py format
@@ -41,7 +41,7 @@ def register(subparsers) -> None:
                         "faster, the model input is 160 x 120 either way)")
     f = p.add_argument_group("fetch")
     f.add_argument("--episodes", type=int, help="number of episodes (seeds of the split)")
-    f.add_argument("--split", help="train (default), val or test")
+    f.add_argument("--split", help="train (default), val, test or test_unseen")
     f.add_argument("--offset", type=int, help="skip this many seeds of the split (default 0)")
     f.add_argument("--workers", type=int, help="parallel worker processes (default 2)")
     f.add_argument("--scenario", help="fetch scenario whose settings to use (default pick_place)")

@@ -13,7 +13,7 @@ a Fetch row is the episode's summary.json without the history text (success_stri
 success_lenient, stages, dead_loop, decisions).
 
 Seeds: `A:B` is A, A+1, ..., B-1; `A,B,C` those; `N` one; `SPLIT:N` (fetch: train, val,
-test) the first N episode seeds of that split.
+test, test_unseen) the first N episode seeds of that split.
 
 A Ray cluster on several machines: on the head, `ray start --head --port=6379`; on each
 other machine (same repository checkout and .venv, same path), `ray start
@@ -41,8 +41,9 @@ def parse_seeds(text: str) -> list[int]:
     text = text.strip()
     head, sep, tail = text.partition(":")
     try:
-        if sep and head in ("train", "val", "test"):
-            from scenarios.fetch.homes import split_seeds
+        from scenarios.fetch.homes import SPLIT_BASE, split_seeds
+
+        if sep and head in SPLIT_BASE:
             seeds = split_seeds(head, int(tail))
         elif sep:
             a, b = int(head), int(tail)

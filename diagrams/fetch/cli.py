@@ -81,7 +81,7 @@ def _export_handler(args) -> int:
 def register(subparsers) -> None:
     p = subparsers.add_parser("export-owmm", help="write the Fetch kinematic expert's decisions as OWMM-Agent jsonl")
     p.add_argument("--episodes", type=int, default=10, help="number of episodes (seeds of the split)")
-    p.add_argument("--split", default="train", help="train (default), val or test")
+    p.add_argument("--split", default="train", help="train (default), val, test or test_unseen")
     p.add_argument("--offset", type=int, default=0, help="skip this many seeds of the split")
     p.add_argument("--scenario", default="pick_place", help="fetch scenario whose settings to use")
     p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")

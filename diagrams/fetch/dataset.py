@@ -169,13 +169,14 @@ def run_episodes(seeds, *, workers: int, in_process: bool = False, chunk: int = 
 
 def check_seeds(split: str, episodes: int, offset: int) -> list[int]:
     from common.options import check_int
-    from scenarios.fetch.homes import SPLIT_BASE, SPLIT_SIZE, split_seeds
+    from scenarios.fetch.splits import SPLIT_BASE, split_seeds, split_size
 
     if split not in SPLIT_BASE:
         raise UserError(f"--split: {split!r} is not one of {', '.join(sorted(SPLIT_BASE))}")
-    check_int(episodes, "--episodes", lo=1, hi=SPLIT_SIZE)
+    size = split_size(split)
+    check_int(episodes, "--episodes", lo=1, hi=size)
     # A negative offset, or one past the split's end, would take seeds of another split.
-    check_int(offset, "--offset", lo=0, hi=SPLIT_SIZE - episodes)
+    check_int(offset, "--offset", lo=0, hi=size - episodes)
     return split_seeds(split, episodes, offset=offset)
 
 

@@ -8,7 +8,8 @@ paraphrased instructions "Move {object} from the {receptacle} to the {goal}".
 
 Everything random takes the seed: `make_episode(seed)` is a pure function of it.
 Splits: seeds are disjoint ranges (`split_seeds`), so validation/test homes are never seen in
-training.
+training, and `test_unseen`'s targets are (category, colour) combinations no training
+episode contains (scenarios/fetch/splits.py).
 
 Frames: world W has z up, floor at z = 0. A furniture frame F has its origin at the footprint
 centre on the floor, +x_F pointing to the accessible ("front") side; `depth` is along x_F,
@@ -21,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scenarios.fetch import splits
+
 # ----------------------------------------------------------------------------------------------
 # Constants of the generator (documented here, not scattered).
 WALL_THICKNESS = 0.10  # [m]
@@ -31,8 +34,7 @@ ROBOT_RADIUS = 0.32  # footprint radius used to inflate obstacles [m] (base 0.28
 INFLATION_MARGIN = 0.08  # extra clearance [m]
 ACCESS_DEPTH = 0.85  # free strip in front of a receptacle, so the robot can stand there [m]
 FRONT_STRIP = (0.08, 0.18)  # objects stand this far behind the front edge [m]
-SPLIT_BASE = {"train": 0, "val": 800_000, "test": 900_000}
-SPLIT_SIZE = 100_000
+SPLIT_BASE, SPLIT_SIZE, split_seeds = splits.SPLIT_BASE, splits.SPLIT_SIZE, splits.split_seeds  # re-exported
 
 COLORS = {
     "red": (0.85, 0.12, 0.10), "green": (0.15, 0.65, 0.20), "blue": (0.12, 0.30, 0.85),
@@ -314,16 +316,6 @@ def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------
-def split_seeds(split: str, n: int, *, offset: int = 0) -> list[int]:
-    """The first n episode seeds of a split ("train", "val", "test"); disjoint ranges."""
-    if split not in SPLIT_BASE:
-        raise ValueError(f"unknown split {split!r}; expected one of {sorted(SPLIT_BASE)}")
-    if offset < 0 or n < 0 or offset + n > SPLIT_SIZE:
-        raise ValueError(f"split {split!r} holds seeds 0..{SPLIT_SIZE - 1} past its base; got offset {offset}, n {n}")
-    return [SPLIT_BASE[split] + offset + i for i in range(n)]
-
-
-
 def _vary(rgb, rng, amount=0.08):
     return tuple(float(np.clip(c + rng.uniform(-amount, amount), 0.0, 1.0)) for c in rgb)
 
@@ -575,10 +567,22 @@ def make_episode(seed: int, *, num_objects: int | None = None) -> Episode:
     used_names: set[str] = set()
     occupied_spots: dict[str, list[np.ndarray]] = {}
 
-    def place_on(f: Furniture, k: int) -> PlacedObject | None:
-        for _ in range(40):
+    policy, held_out = splits.object_policy(seed), sorted(splits.HELD_OUT)
+    cat_by_name = {c.name: c for c in CATEGORIES}
+
+    def draw_kind(is_target: bool) -> tuple[ObjectCategory, str]:
+        if policy == "unseen" and is_target:
+            cat_name, color = held_out[int(rng.integers(len(held_out)))]
+            return cat_by_name[cat_name], color
+        while True:  # "seen": redraw (from the same rng) until allowed; 7/8 pass
             cat = CATEGORIES[int(rng.integers(len(CATEGORIES)))]
             color = list(COLORS)[int(rng.integers(len(COLORS)))]
+            if policy != "seen" or not splits.is_held_out(cat.name, color):
+                return cat, color
+
+    def place_on(f: Furniture, k: int) -> PlacedObject | None:
+        for _ in range(40):
+            cat, color = draw_kind(k == 0)
             scale = float(rng.choice([0.85, 1.0, 1.0, 1.15]))
             name = _object_name(cat, color, scale)
             same_kind = any(o.category == cat.name and name.split()[-1] == o.name.split()[-1]
