@@ -50,6 +50,7 @@ from vlm.fetch.embedded_agent import (
     text_fields,
     to_tensor,
 )
+from vlm.fetch.metrics import IOU_THRESHOLD, iou
 
 log = logging.getLogger(__name__)
 
@@ -354,22 +355,13 @@ def agent_check(net, data: dict, max_episodes: int = 20) -> dict:
             if p.action == "search_scene_frame":
                 ok += p.frame == int(s["frame"])
             else:
-                ok += _iou(p.box, s["box"]) >= 0.5
+                ok += iou(p.box, s["box"]) >= IOU_THRESHOLD
     torch.set_num_threads(threads)
     n = len(rows)
     every = first + ms
     return {"n": n, "episodes": len(episodes), "parse_ok": parsed_ok / max(1, n), "action_accuracy": action_ok / max(1, n),
             "decision_accuracy": ok / max(1, n), "ms_median": float(np.median(every)), "ms_p90": float(np.percentile(every, 90)),
             "ms_max": float(np.max(every)), "ms_first_of_episode": float(np.median(first))}
-
-
-def _iou(a, b) -> float:
-    a, b = [float(v) for v in a], [float(v) for v in b]
-    iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = iw * ih
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
 
 
 def train(*, data: list[Path], val: list[Path] | None = None, holdout: float | None = None, epochs: int = 12,

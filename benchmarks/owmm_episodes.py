@@ -1,0 +1,106 @@
+#!/usr/bin/env python3
+"""OWMM-Agent's closed-loop metrics of a Fetch agent: strict / lenient / per-stage episode
+success, dead loops and speed over N unseen episodes of a split (default: 100 test episodes).
+
+    python benchmarks/owmm_episodes.py --agent embedded[:WEIGHTS] [--episodes 100] [--split test]
+        [--offset 0] [--scenario scenarios/fetch/pick_place.yaml] [--max-steps N]
+        [--out out/bench_owmm_episodes] [--jobs 1] [--ray ADDRESS|local] [--resume]
+    python benchmarks/owmm_episodes.py --agent hf:DIR --seeds 900052 900073   # just these episodes
+
+Each episode is a fresh home (seeded) with the agent deciding (`spec_fetch(..., agent=SPEC)`),
+run through `app.py eval`'s runner (process pool, or Ray with --ray). Prints a Markdown table
+(benchmarks/fetch_expert.py's, plus the seconds per decision and the paper's OWMM-VLM-38B
+figures as a reference line) and writes the eval report (one row per episode) to
+OUT/report.json and the table to OUT/table.md.
+
+Seconds per decision: the agent's `decide` time if every row has it under
+`timing.seconds_per_decision`; today's episode rows do not time `decide` on its own, so it is
+the episode's simulation wall time over its decisions (the agent's decide plus the skills and
+physics between two decisions), summed over the episodes: a measure of the whole loop, not of
+the model (the table says which). benchmarks/owmm_steps.py measures `decide` alone.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from common.paths import REPO as ROOT
+from scenarios.fetch.splits import SPLIT_BASE
+
+# OWMM-VLM-38B in the OWMM-Agent paper (Chen et al., 2025): episodic full-task success.
+REFERENCE = {"name": "OWMM-VLM-38B (paper)", "success_strict": 0.219, "success_lenient": 0.515, "dead_loops": 0}
+
+
+def seconds_per_decision(rows: list[dict]) -> tuple[float | None, str]:
+    """(seconds, what was measured): the agent's own decide time when every row has it
+    (timing.seconds_per_decision, weighted by decisions), else the simulation wall time over
+    the decisions, summed over the episodes (None without decisions)."""
+    decisions = sum(r.get("decisions", 0) or 0 for r in rows)
+    if not decisions:
+        return None, ""
+    if all(r.get("timing", {}).get("seconds_per_decision") is not None for r in rows):
+        total = sum(r["timing"]["seconds_per_decision"] * (r.get("decisions", 0) or 0) for r in rows)
+        return total / decisions, "the agent's decide"
+    wall = sum(r.get("timing", {}).get("wall_time", 0.0) or 0.0 for r in rows)
+    return wall / decisions, "episode wall time / decisions"
+
+
+def table(rows: list[dict], agent: str = "") -> str:
+    """fetch_expert's table, the seconds per decision and the paper's reference line."""
+    from benchmarks.fetch_expert import table as expert_table
+
+    md = expert_table(rows)
+    if not rows:
+        return md
+    spd, what = seconds_per_decision(rows)
+    r = REFERENCE
+    extra = [
+        f"| agent | `{agent}` |" if agent else None,
+        f"| seconds per decision ({what}) | {spd:.2f} s |" if spd is not None else "| seconds per decision | n/a |",
+        (f"| reference: {r['name']} | strict {100 * r['success_strict']:.1f} %, lenient "
+         f"{100 * r['success_lenient']:.1f} %, {r['dead_loops']} dead loops |"),
+    ]
+    return md + "\n" + "\n".join(x for x in extra if x)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--agent", default="embedded", help="the deciding agent spec (default %(default)s)")
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--split", default="test", choices=list(SPLIT_BASE))
+    ap.add_argument("--offset", type=int, default=0, help="skip this many seeds of the split")
+    ap.add_argument("--seeds", type=int, nargs="+", default=None,
+                    help="run exactly these episode seeds (instead of --episodes / --split / --offset)")
+    ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "fetch" / "pick_place.yaml"))
+    ap.add_argument("--max-steps", type=int, default=None, help="decision limit per episode (default: the scenario's)")
+    ap.add_argument("--out", default=str(ROOT / "out" / "bench_owmm_episodes"), metavar="DIR")
+    ap.add_argument("--jobs", type=int, default=1, help="parallel workers of app.py eval's runner")
+    ap.add_argument("--ray", metavar="ADDRESS|local", help="run on Ray instead of the process pool")
+    ap.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/report.json")
+    args = ap.parse_args(argv)
+
+    from common.evaluation import evaluate
+    from diagrams.evaluate import check_specs, describe, run_spec, spec_fetch
+    from scenarios.fetch.homes import split_seeds
+
+    seeds = args.seeds if args.seeds else split_seeds(args.split, args.episodes, offset=args.offset)
+    specs = [spec_fetch(args.scenario, seed, agent=args.agent, max_steps=args.max_steps) for seed in seeds]
+    check_specs(specs[:1])  # a malformed --agent / --max-steps fails here, not in every worker
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    report = evaluate(specs, run_spec, workers=args.jobs, engine="ray" if args.ray else "process",
+                      ray_address=args.ray or "local", out=out / "report.json", resume=args.resume,
+                      command=["benchmarks/owmm_episodes.py", *(argv if argv is not None else sys.argv[1:])],
+                      describe=describe)
+    md = table(report["runs"], args.agent)
+    (out / "table.md").write_text(md + "\n")
+    print(md)
+    print(f"total wall time {time.time() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
