@@ -39,6 +39,12 @@ from skills.fetch.pose_graph import (
     frame_positions,
     sample_frame_specs,
 )
+from skills.fetch.stages import (
+    STAGE_RADIUS,
+    no_progress,
+    rect_distance,
+    repeated_action,
+)
 from skills.fetch.types import AgentAction, DispatchStatus
 from vlm.fetch.observation import FrameView, Observation
 from vlm.fetch.owmm_schema import parse_reply
@@ -159,12 +165,6 @@ def shared_kinematics() -> FetchKinematics:
     return _KINEMATICS[0]
 
 
-def _rect_distance(f, p) -> float:
-    u = f.to_local(p)
-    x0, y0, x1, y1 = f.surface_extent()
-    return float(np.hypot(max(x0 - u[0], 0.0, u[0] - x1), max(y0 - u[1], 0.0, u[1] - y1)))
-
-
 def _box_image(parsed, status: DispatchStatus) -> int:
     if parsed is None or not parsed.ok or parsed.action == "search_scene_frame":
         return -1
@@ -233,17 +233,14 @@ def run_kinematic_episode(*, episode: Episode, scenario: FetchScenario,
         p_obj = robot.object_pose().translation()
         bx, by, _ = robot.base()
         held = robot.X_TO is not None
-        new = (stages[0] or np.hypot(p_obj[0] - bx, p_obj[1] - by) <= 1.0, stages[1] or held,
-               stages[2] or (held and _rect_distance(goal, (bx, by)) <= 1.0), False)
+        new = (stages[0] or np.hypot(p_obj[0] - bx, p_obj[1] - by) <= STAGE_RADIUS, stages[1] or held,
+               stages[2] or (held and rect_distance(goal, (bx, by)) <= STAGE_RADIUS), False)
         if new != stages:
             stages, last_progress = new, step
-        keys = after.keys
-        n = scenario.dead_loop_repeats
-        if len(keys) >= n and len(set(keys[-n:])) == 1:
-            reason = f"dead loop: the same action {keys[-1][0]} with the same arguments {n} times in a row"
-            break
-        if step - last_progress >= scenario.dead_loop_no_progress:
-            reason = f"dead loop: {scenario.dead_loop_no_progress} decisions without reaching a new stage"
+        dead = (repeated_action(after.keys, scenario.dead_loop_repeats)
+                or no_progress(step, last_progress, scenario.dead_loop_no_progress))
+        if dead:
+            reason = f"dead loop: {dead}"
             break
     return KinematicResult(episode=episode, pose_graph=graph, decisions=tuple(decisions),
                            completed=reason == "placed", reason=reason, intrinsics=world.intrinsics,

@@ -24,16 +24,13 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from models.fetch.robot import FetchKinematics
+from skills.fetch.stages import (
+    STAGE_RADIUS,
+    no_progress,
+    rect_distance,
+    repeated_action,
+)
 from skills.fetch.types import AgentAction, DispatchStatus, StageFlags
-
-
-def _rect_distance(f, p) -> float:
-    """Horizontal distance from p to a furniture's placement rectangle (0 inside)."""
-    u = f.to_local(p)
-    x0, y0, x1, y1 = f.surface_extent()
-    dx = max(x0 - u[0], 0.0, u[0] - x1)
-    dy = max(y0 - u[1], 0.0, u[1] - y1)
-    return math.hypot(dx, dy)
 
 
 class EpisodeMonitor(LeafSystem):
@@ -102,24 +99,24 @@ class EpisodeMonitor(LeafSystem):
         held = (p[2] > self._start_z + 0.03) and np.linalg.norm(p - tool) < 0.15
         goal = self._goal
         steps = action.seq
-        at_object = flags.at_object or math.hypot(p[0] - base[0], p[1] - base[1]) <= 1.0
+        at_object = flags.at_object or math.hypot(p[0] - base[0], p[1] - base[1]) <= STAGE_RADIUS
         holding = flags.holding or held
-        at_goal = flags.at_goal or (held and _rect_distance(goal, base) <= 1.0)
+        at_goal = flags.at_goal or (held and rect_distance(goal, base) <= STAGE_RADIUS)
         bottom = p[2] - self._half_height
         resting = (goal.on_surface(p) and goal.height - 0.01 <= bottom <= goal.height + 0.03
                    and np.linalg.norm(V.translational()) < 0.05)
         strict = resting and not held
-        lenient = status.placed and not held and _rect_distance(goal, p) <= self._lenient
+        lenient = status.placed and not held and rect_distance(goal, p) <= self._lenient
         placed = flags.placed or (status.placed and resting)
         stages = (at_object, holding, at_goal, placed)
         old = (flags.at_object, flags.holding, flags.at_goal, flags.placed)
         last_progress = steps if stages != old else flags.last_progress_step
         dead, reason = flags.dead_loop, flags.dead_loop_reason
         keys = status.keys
-        if not dead and len(keys) >= self._repeats and len(set(keys[-self._repeats:])) == 1:
-            dead, reason = True, f"the same action {keys[-1][0]} with the same arguments {self._repeats} times in a row"
-        if not dead and not status.busy and status.seq == steps and steps - last_progress >= self._no_progress:
-            dead, reason = True, f"{self._no_progress} decisions without reaching a new stage"
+        if not dead and repeated_action(keys, self._repeats):
+            dead, reason = True, repeated_action(keys, self._repeats)
+        if not dead and not status.busy and status.seq == steps and no_progress(steps, last_progress, self._no_progress):
+            dead, reason = True, no_progress(steps, last_progress, self._no_progress)
         if status.placed and placed_at < 0:
             placed_at = time
         done, why = flags.done, flags.done_reason
