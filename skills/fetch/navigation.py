@@ -137,9 +137,7 @@ class GridPlanner:
         if not self.free[start]:
             if main == 0:
                 return None
-            cells = np.argwhere(labels == main)
-            centres = np.stack([self.x0 + (cells[:, 0] + 0.5) * self.res, self.y0 + (cells[:, 1] + 0.5) * self.res], 1)
-            start = tuple(int(v) for v in cells[int(np.argmin(np.linalg.norm(centres - np.asarray(p_start[:2]), axis=1)))])
+            start = self.nearest_node(p_start, within=np.argwhere(labels == main))
             if np.linalg.norm(self.point(start) - np.asarray(p_start[:2])) > 0.5:
                 return None
         reachable = np.argwhere(labels == labels[start])
@@ -153,12 +151,17 @@ class GridPlanner:
         i = int(math.floor((p[0] - self.x0) / self.res)); j = int(math.floor((p[1] - self.y0) / self.res))
         return (min(max(i, 0), self.free.shape[0] - 1), min(max(j, 0), self.free.shape[1] - 1))
 
-    def nearest_node(self, p, *, within: set | None = None) -> tuple[int, int] | None:
-        """The graph node nearest to p (optionally restricted to a node set)."""
+    def centres(self, cells: np.ndarray) -> np.ndarray:
+        """Centres (x, y) [m] of an N x 2 array of cells (i, j)."""
+        return np.stack([self.x0 + (cells[:, 0] + 0.5) * self.res, self.y0 + (cells[:, 1] + 0.5) * self.res], 1)
+
+    def nearest_node(self, p, *, within=None) -> tuple[int, int] | None:
+        """The graph node nearest to p (optionally restricted to a node set or an N x 2 array
+        of cells; the first of equally near ones in that order)."""
         nodes = np.array(list(within if within is not None else self.graph.nodes))
         if len(nodes) == 0:
             return None
-        centres = np.stack([self.x0 + (nodes[:, 0] + 0.5) * self.res, self.y0 + (nodes[:, 1] + 0.5) * self.res], 1)
+        centres = self.centres(nodes)
         return tuple(int(v) for v in nodes[int(np.argmin(np.linalg.norm(centres - np.asarray(p[:2]), axis=1)))])
 
     def goal_for(self, start: tuple[int, int], p_target, max_distance: float, *,
@@ -170,7 +173,7 @@ class GridPlanner:
         if reachable is None:
             reachable = nx.node_connected_component(self.graph, start)
         nodes = np.array(list(reachable))
-        centres = np.stack([self.x0 + (nodes[:, 0] + 0.5) * self.res, self.y0 + (nodes[:, 1] + 0.5) * self.res], 1)
+        centres = self.centres(nodes)
         d = np.linalg.norm(centres - np.asarray(p_target[:2]), axis=1)
         order = np.argsort(d)
         first = None
