@@ -50,41 +50,56 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--episodes", type=int, default=100)
+def add_episode_options(ap: argparse.ArgumentParser, *, out: str) -> None:
+    """The options of a benchmark over Fetch episodes (this one and owmm_episodes.py)."""
     from scenarios.fetch.homes import SPLIT_BASE
 
+    ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--split", default="test", choices=list(SPLIT_BASE))
     ap.add_argument("--offset", type=int, default=0, help="skip this many seeds of the split")
     ap.add_argument("--seeds", type=int, nargs="+", default=None,
                     help="run exactly these episode seeds (instead of --episodes / --split / --offset)")
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "fetch" / "pick_place.yaml"))
-    ap.add_argument("--out", default=str(ROOT / "out" / "bench_fetch"))
+    ap.add_argument("--out", default=out, metavar="DIR")
     ap.add_argument("--jobs", type=int, default=1, help="parallel workers of app.py eval's runner")
     ap.add_argument("--ray", metavar="ADDRESS|local", help="run on Ray instead of the process pool")
     ap.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/report.json")
-    args = ap.parse_args(argv)
 
-    from common.evaluation import evaluate
-    from diagrams.evaluate import describe, run_spec, spec_fetch
+
+def episode_seeds(args) -> list[int]:
     from scenarios.fetch.homes import split_seeds
 
-    seeds = args.seeds if args.seeds else split_seeds(args.split, args.episodes, offset=args.offset)
+    return args.seeds if args.seeds else split_seeds(args.split, args.episodes, offset=args.offset)
+
+
+def run_episodes(args, specs: list[dict], *, script: str, argv, table_of) -> int:
+    """Runs the specs on app.py eval's runner, writes OUT/report.json and OUT/table.md
+    (`table_of(rows)`), prints the table and the wall time."""
+    from common.evaluation import evaluate
+    from diagrams.evaluate import describe, run_spec
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    specs = [spec_fetch(args.scenario, seed, agent="expert") for seed in seeds]
     report = evaluate(specs, run_spec, workers=args.jobs, engine="ray" if args.ray else "process",
                       ray_address=args.ray or "local", out=out / "report.json", resume=args.resume,
-                      command=["benchmarks/fetch_expert.py", *(argv if argv is not None else sys.argv[1:])],
-                      describe=describe)
-    rows = report["runs"]
-    md = table(rows)
+                      command=[script, *(argv if argv is not None else sys.argv[1:])], describe=describe)
+    md = table_of(report["runs"])
     (out / "table.md").write_text(md + "\n")
     print(md)
     print(f"total wall time {time.time() - t0:.0f} s")
     return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_episode_options(ap, out=str(ROOT / "out" / "bench_fetch"))
+    args = ap.parse_args(argv)
+
+    from diagrams.evaluate import spec_fetch
+
+    specs = [spec_fetch(args.scenario, seed, agent="expert") for seed in episode_seeds(args)]
+    return run_episodes(args, specs, script="benchmarks/fetch_expert.py", argv=argv, table_of=table)
 
 
 if __name__ == "__main__":

@@ -23,11 +23,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
-from pathlib import Path
 
 from common.paths import REPO as ROOT
-from scenarios.fetch.splits import SPLIT_BASE
 
 # OWMM-VLM-38B in the OWMM-Agent paper (Chen et al., 2025): episodic full-task success.
 REFERENCE = {"name": "OWMM-VLM-38B (paper)", "success_strict": 0.219, "success_lenient": 0.515, "dead_loops": 0}
@@ -66,40 +63,20 @@ def table(rows: list[dict], agent: str = "") -> str:
 
 
 def main(argv=None) -> int:
+    from benchmarks.fetch_expert import add_episode_options, episode_seeds, run_episodes
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--agent", default="embedded", help="the deciding agent spec (default %(default)s)")
-    ap.add_argument("--episodes", type=int, default=100)
-    ap.add_argument("--split", default="test", choices=list(SPLIT_BASE))
-    ap.add_argument("--offset", type=int, default=0, help="skip this many seeds of the split")
-    ap.add_argument("--seeds", type=int, nargs="+", default=None,
-                    help="run exactly these episode seeds (instead of --episodes / --split / --offset)")
-    ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "fetch" / "pick_place.yaml"))
     ap.add_argument("--max-steps", type=int, default=None, help="decision limit per episode (default: the scenario's)")
-    ap.add_argument("--out", default=str(ROOT / "out" / "bench_owmm_episodes"), metavar="DIR")
-    ap.add_argument("--jobs", type=int, default=1, help="parallel workers of app.py eval's runner")
-    ap.add_argument("--ray", metavar="ADDRESS|local", help="run on Ray instead of the process pool")
-    ap.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/report.json")
+    add_episode_options(ap, out=str(ROOT / "out" / "bench_owmm_episodes"))
     args = ap.parse_args(argv)
 
-    from common.evaluation import evaluate
-    from diagrams.evaluate import check_specs, describe, run_spec, spec_fetch
-    from scenarios.fetch.homes import split_seeds
+    from diagrams.evaluate import check_specs, spec_fetch
 
-    seeds = args.seeds if args.seeds else split_seeds(args.split, args.episodes, offset=args.offset)
-    specs = [spec_fetch(args.scenario, seed, agent=args.agent, max_steps=args.max_steps) for seed in seeds]
+    specs = [spec_fetch(args.scenario, seed, agent=args.agent, max_steps=args.max_steps) for seed in episode_seeds(args)]
     check_specs(specs[:1])  # a malformed --agent / --max-steps fails here, not in every worker
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.time()
-    report = evaluate(specs, run_spec, workers=args.jobs, engine="ray" if args.ray else "process",
-                      ray_address=args.ray or "local", out=out / "report.json", resume=args.resume,
-                      command=["benchmarks/owmm_episodes.py", *(argv if argv is not None else sys.argv[1:])],
-                      describe=describe)
-    md = table(report["runs"], args.agent)
-    (out / "table.md").write_text(md + "\n")
-    print(md)
-    print(f"total wall time {time.time() - t0:.0f} s")
-    return 0
+    return run_episodes(args, specs, script="benchmarks/owmm_episodes.py", argv=argv,
+                        table_of=lambda rows: table(rows, args.agent))
 
 
 if __name__ == "__main__":
