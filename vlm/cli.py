@@ -80,15 +80,20 @@ def cmd_dataset(args) -> int:
     return 0
 
 
-def cmd_train(args) -> int:
-    from vlm.embedded import WEIGHTS
-    from vlm.train import CARD, train
-
+def check_training_args(args) -> None:
+    """--epochs, --batch, --lr, --seed, --threads of a training command (train, train-agent)."""
     check_int(args.epochs, "--epochs", lo=1, hi=1000)
     check_int(args.batch, "--batch", lo=1, hi=4096)
     check_float(args.lr, "--lr", lo=0.0, hi=1.0, lo_open=True)
     check_seed(args.seed)
     check_int(args.threads, "--threads", lo=1, hi=64)
+
+
+def cmd_train(args) -> int:
+    from vlm.embedded import WEIGHTS
+    from vlm.train import CARD, train
+
+    check_training_args(args)
     meta = train(data=[Path(d) for d in args.data], val=[Path(d) for d in args.val], epochs=args.epochs,
                  batch=args.batch, lr=args.lr, seed=args.seed, threads=min(2, args.threads),
                  out=Path(args.out) if args.out else WEIGHTS, card=Path(args.card) if args.card else CARD)

@@ -14,7 +14,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from common.errors import UserError
-from common.options import check_float, check_int, check_seed
+from common.options import check_float
+from vlm.cli import check_training_args
 
 
 def register(subparsers) -> None:
@@ -38,11 +39,7 @@ def cmd_train_agent(args) -> int:
     from vlm.fetch.embedded_agent import CARD, WEIGHTS
     from vlm.fetch.train_agent import train
 
-    check_int(args.epochs, "--epochs", lo=1, hi=1000)
-    check_int(args.batch, "--batch", lo=1, hi=4096)
-    check_float(args.lr, "--lr", lo=0.0, hi=1.0, lo_open=True)
-    check_seed(args.seed)
-    check_int(args.threads, "--threads", lo=1, hi=64)
+    check_training_args(args)
     check_float(args.max_hours, "--max-hours", lo=0.0, hi=1000.0, lo_open=True)
     check_float(args.holdout, "--holdout", lo=0.0, hi=0.9, lo_open=True)
     if bool(args.val) == (args.holdout is not None):
