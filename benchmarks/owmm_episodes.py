@@ -13,11 +13,11 @@ run through `app.py eval`'s runner (process pool, or Ray with --ray). Prints a M
 figures as a reference line) and writes the eval report (one row per episode) to
 OUT/report.json and the table to OUT/table.md.
 
-Seconds per decision: the agent's `decide` time if every row has it under
-`timing.seconds_per_decision`; today's episode rows do not time `decide` on its own, so it is
-the episode's simulation wall time over its decisions (the agent's decide plus the skills and
-physics between two decisions), summed over the episodes: a measure of the whole loop, not of
-the model (the table says which). benchmarks/owmm_steps.py measures `decide` alone.
+Seconds per decision: the agent's `decide` wall time (`timing.seconds_per_decision` of each
+row, which systems/fetch/agent.py measures around the policy call), weighted by decisions.
+Rows without it (reports written before the agent timed `decide`) fall back to the episode's
+simulation wall time over its decisions, a measure of the whole loop, not of the model (the
+table says which). benchmarks/owmm_steps.py measures `decide` alone on held-out samples.
 """
 from __future__ import annotations
 
@@ -71,10 +71,18 @@ def main(argv=None) -> int:
     add_episode_options(ap, out=str(ROOT / "out" / "bench_owmm_episodes"))
     args = ap.parse_args(argv)
 
+    from common.errors import UserError
     from diagrams.evaluate import check_specs, spec_fetch
+    from scenarios.fetch.schema import parse_agent_spec
 
-    specs = [spec_fetch(args.scenario, seed, agent=args.agent, max_steps=args.max_steps) for seed in episode_seeds(args)]
-    check_specs(specs[:1])  # a malformed --agent / --max-steps fails here, not in every worker
+    try:
+        parse_agent_spec(args.agent, file="--agent", field="agent")  # names the option, not the scenario
+        specs = [spec_fetch(args.scenario, seed, agent=args.agent, max_steps=args.max_steps)
+                 for seed in episode_seeds(args)]
+        check_specs(specs[:1])  # a malformed --max-steps or scenario fails here, not in every worker
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     return run_episodes(args, specs, script="benchmarks/owmm_episodes.py", argv=argv,
                         table_of=lambda rows: table(rows, args.agent))
 

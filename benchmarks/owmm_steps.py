@@ -2,7 +2,7 @@
 """OWMM-Agent's single-step metrics of a Fetch agent on held-out decision datasets.
 
     python benchmarks/owmm_steps.py --data DIR [DIR ...] [--agent embedded[:WEIGHTS] | hf:DIR | openai:URL]
-        [--limit N] [--out out/owmm_steps.json]
+        [--limit N] [--perturb none|paraphrase|blank_frames|swap_frames|blank_ego] [--out out/owmm_steps.json]
 
 DIR: datasets written by `app.py dataset fetch` (vlm/fetch/dataset.py), a split the agent
 was not trained on (val or test). For every decision sample the agent gets the Observation
@@ -26,6 +26,19 @@ and scored against the gold fields (action, frame, box):
   parse failures      replies the strict parser rejects
   ms per decision     median wall time of `decide` after the policy's `warm_up` if it has one
                       (the first decision of an episode encodes its scene frames; it is included)
+
+Suites that try to break the agent (`--perturb NAME`; the gold stays the recorded one, so
+a score that holds up under a perturbation that removes the information means the agent
+answers from something else):
+
+  none          the samples as recorded (default)
+  paraphrase    the instruction rewritten with UNSEEN_TEMPLATES (phrasings no generator
+                template uses, written for this benchmark) for the same object and receptacles
+  blank_frames  the 8 scene frames replaced by uniform grey: frame retrieval should fall to
+                chance (1/8) and nav_to_point boxes on a frame should fail
+  swap_frames   the 8 scene frames of another home (the next episode in the shard)
+  blank_ego     the head view (and its depth) replaced by uniform grey / no return: pick, place
+                and nav boxes on the head view should fail
 
 Rows are grouped by the gold action (samples whose gold action is invalid are skipped and
 counted). Prints a Markdown table with the paper's OWMM-VLM-38B figures as a reference line and
@@ -99,6 +112,51 @@ def summarize(records: list[dict]) -> dict:
             "ms_p90": float(np.percentile(ms, 90)) if ms else None}
 
 
+# -- suites that try to break the agent ----------------------------------------------------------
+# Instruction phrasings that no template of scenarios/fetch/homes.py uses (written for this
+# benchmark; never trained on). {object}, {receptacle}, {goal} as in the generator.
+UNSEEN_TEMPLATES = (
+    "Bring the {object} sitting on the {receptacle} to the {goal}, please.",
+    "The {goal} needs the {object}; it is currently on the {receptacle}.",
+    "Find the {object} (it's on the {receptacle}) and drop it off at the {goal}.",
+    "Fetch me the {object} that's lying on the {receptacle} and put it onto the {goal}.",
+    "From the {receptacle}, transfer the {object} to the {goal}.",
+    "Put the {object} on the {goal}. You'll find it on the {receptacle}.",
+)
+PERTURBATIONS = ("none", "paraphrase", "blank_frames", "swap_frames", "blank_ego")
+GREY = 128
+
+
+def perturb_inputs(name: str, shard, i: int, images: np.ndarray, depth: np.ndarray, instruction: str):
+    """(images (9, H, W, 3), depth, instruction) of sample i under the perturbation `name`."""
+    if name == "none":
+        return images, depth, instruction
+    if name == "paraphrase":
+        from vlm.fetch.embedded_agent import FALLBACK_NAMES, parse_instruction
+
+        names = parse_instruction(instruction)  # the generator's own phrasing always parses
+        if names == FALLBACK_NAMES:
+            raise ValueError(f"sample {i}: instruction {instruction!r} is not in a generator phrasing")
+        s = shard.samples[i]
+        k = int(np.random.default_rng([int(s.get("seed", 0)), int(s.get("step", 0))]).integers(len(UNSEEN_TEMPLATES)))
+        return images, depth, UNSEEN_TEMPLATES[k].format(**names)
+    images = images.copy()
+    if name == "blank_frames":
+        images[:-1] = GREY
+    elif name == "swap_frames":
+        n_ep = len(shard.episodes)
+        if n_ep < 2:
+            raise ValueError("swap_frames needs shards of at least 2 episodes")
+        other = (int(shard.episode[i]) + 1) % n_ep
+        images[:-1] = shard.frames[other][shard.perm[i].astype(int)]
+    elif name == "blank_ego":
+        images[-1] = GREY
+        depth = np.full_like(depth, np.inf)
+    else:
+        raise ValueError(f"unknown perturbation {name!r}; expected one of {', '.join(PERTURBATIONS)}")
+    return images, depth, instruction
+
+
 # -- observations --------------------------------------------------------------------------------
 def upsample(a: np.ndarray, size: tuple[int, int] = CAMERA_SIZE) -> np.ndarray:
     """An RGB (H, W, 3) uint8 or a depth (H, W) image at size (W, H), by PIL's nearest filter."""
@@ -110,19 +168,21 @@ def upsample(a: np.ndarray, size: tuple[int, int] = CAMERA_SIZE) -> np.ndarray:
     return np.asarray(Image.fromarray(np.ascontiguousarray(a, np.uint8)).resize(size, Image.NEAREST))
 
 
-def sample_observation(shard, i: int):
-    """The Observation of sample i of a dataset shard, as the agent gets it at run time."""
+def sample_observation(shard, i: int, perturb: str = "none"):
+    """The Observation of sample i of a dataset shard, as the agent gets it at run time
+    (under the perturbation `perturb`, PERTURBATIONS)."""
     from vlm.fetch.observation import FrameView, make_observation
 
     s = shard.samples[i]
-    images = shard.images(i)
-    return make_observation(step=int(s.get("step", 1)), instruction=s.get("instruction", ""),
+    images, depth, instruction = perturb_inputs(perturb, shard, i, shard.images(i),
+                                                np.asarray(shard.ego_depth[i], np.float32), s.get("instruction", ""))
+    return make_observation(step=int(s.get("step", 1)), instruction=instruction,
                             frames=[FrameView(index=k + 1, rgb=upsample(f)) for k, f in enumerate(images[:-1])],
-                            rgb=upsample(images[-1]), depth=upsample(shard.ego_depth[i]),
+                            rgb=upsample(images[-1]), depth=upsample(depth),
                             outcomes=s.get("outcomes", ()), summaries=s.get("summaries", ()))
 
 
-def run(dirs, policy, limit: int | None = None) -> tuple[list[dict], int]:
+def run(dirs, policy, limit: int | None = None, perturb: str = "none") -> tuple[list[dict], int]:
     """(records, skipped): the policy on every sample of the datasets (at most `limit`)."""
     from vlm.fetch.dataset import iter_shards
 
@@ -135,7 +195,7 @@ def run(dirs, policy, limit: int | None = None) -> tuple[list[dict], int]:
                 if s.get("action") not in ACTIONS:  # the expert's own reply was invalid
                     skipped += 1
                     continue
-                obs = sample_observation(shard, i)
+                obs = sample_observation(shard, i, perturb)
                 t0 = time.perf_counter()
                 try:
                     reply = policy.decide(obs)
@@ -179,6 +239,8 @@ def main(argv=None, *, policy=None) -> int:
     ap.add_argument("--data", nargs="+", required=True, metavar="DIR", help="held-out datasets of `app.py dataset fetch`")
     ap.add_argument("--agent", default="embedded", help="the agent spec (default %(default)s)")
     ap.add_argument("--limit", type=int, default=None, help="score at most this many samples")
+    ap.add_argument("--perturb", default="none", choices=PERTURBATIONS,
+                    help="a suite that tries to break the agent (see the module docstring)")
     ap.add_argument("--out", default=str(ROOT / "out" / "owmm_steps.json"), metavar="FILE.json")
     args = ap.parse_args(argv)
     if args.limit is not None and args.limit < 1:
@@ -195,14 +257,14 @@ def main(argv=None, *, policy=None) -> int:
     if hasattr(policy, "warm_up"):  # load what the first decision would (embedded agent: MiniLM)
         policy.warm_up()
     t0 = time.perf_counter()
-    records, skipped = run(args.data, policy, args.limit)
+    records, skipped = run(args.data, policy, args.limit, args.perturb)
     wall = time.perf_counter() - t0
     metrics = {a: summarize([r for r in records if r["gold_action"] == a]) for a in ACTIONS}
     metrics["all"] = summarize(records)
     md = table(metrics)
     report = {"agent": agent_name(policy), "agent_spec": args.agent,
               "data": [{k: m.get(k) for k in ("dir", "split", "episodes", "decisions", "generator")} for m in manifests],
-              "limit": args.limit, "skipped_invalid_gold": skipped, "iou_threshold": IOU_THRESHOLD,
+              "limit": args.limit, "perturb": args.perturb, "skipped_invalid_gold": skipped, "iou_threshold": IOU_THRESHOLD,
               "camera_size": list(CAMERA_SIZE), "wall_seconds": round(wall, 2), "metrics": metrics,
               "reference": REFERENCE, "table": md, "samples": records}
     out = Path(args.out)

@@ -41,6 +41,7 @@ def test_expert_solves_the_quick_scenario_and_writes_the_run_directory(tmp_path)
     assert summary["success_strict"] and summary["success_lenient"]
     assert all(summary["stages"].values()) and not summary["dead_loop"]
     assert set(summary) >= {"success_strict", "success_lenient", "stages", "dead_loop", "steps"}
+    assert 0 < summary["seconds_per_decision"] < summary["wall_time"]  # the expert's decide alone
     assert (run / "recording.html").stat().st_size > 10_000
     assert len(list((run / "frames").glob("frame_*.png"))) == 8
     steps = [json.loads(line) for line in (run / "steps.jsonl").read_text().splitlines()]

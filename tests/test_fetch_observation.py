@@ -150,3 +150,22 @@ def test_make_observation_keeps_only_index_and_rgb_of_scene_frames():
     (view,) = obs.frames
     assert view.index == 3 and not hasattr(view, "label") and not hasattr(view, "depth")
     assert view.rgb is not f.rgb and not view.rgb.flags.writeable
+
+
+def test_agent_times_each_decide_and_sums_the_times(kin):
+    import time as _time
+
+    class Slow(_Learned):
+        def decide(self, observation):
+            _time.sleep(0.02)
+            return super().decide(observation)
+
+    system, context, simulator = make_agent(kin, Slow(), ground_truth=False)
+    advance(simulator, 0.01)
+    first = out(system, context, "action")
+    assert first.decide_seconds >= 0.02 and first.decide_seconds_total == first.decide_seconds
+    system.GetInputPort("status").FixValue(context, DispatchStatus(seq=1, history=("Step 1: pick -> ok",)))
+    advance(simulator, 0.05)
+    second = out(system, context, "action")
+    assert second.seq == 2 and second.decide_seconds >= 0.02
+    assert second.decide_seconds_total == pytest.approx(first.decide_seconds + second.decide_seconds)

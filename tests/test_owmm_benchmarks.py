@@ -154,3 +154,54 @@ def test_owmm_episodes_table():
     for r, spd in zip(rows, (0.2, 0.4)):
         r["timing"]["seconds_per_decision"] = spd
     assert owmm_episodes.seconds_per_decision(rows) == (pytest.approx(0.28), "the agent's decide")
+
+
+def test_owmm_episodes_malformed_agent_is_one_line_naming_the_option(capsys, tmp_path):
+    assert owmm_episodes.main(["--agent", "bogus:", "--episodes", "1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --agent: agent: unknown agent 'bogus:'") and "\n" not in err
+    assert not (tmp_path / "report.json").exists()
+
+
+def _shard_of(tmp_path):
+    from vlm.fetch.dataset import iter_shards
+
+    data = tmp_path / "val"
+    _dataset(data)
+    return next(iter_shards(data))
+
+
+def test_owmm_steps_blank_and_swapped_frames_replace_only_the_scene_frames(tmp_path):
+    shard = _shard_of(tmp_path)
+    i = 0  # a sample of episode 0
+    blank = owmm_steps.sample_observation(shard, i, "blank_frames")
+    assert all(np.all(f.rgb == owmm_steps.GREY) for f in blank.frames)
+    assert np.array_equal(agent_image(blank.rgb), shard.ego[i])
+    swapped = owmm_steps.sample_observation(shard, i, "swap_frames")
+    other = shard.frames[1][shard.perm[i].astype(int)]  # the next episode's frames, same order
+    assert all(np.array_equal(agent_image(f.rgb), other[k]) for k, f in enumerate(swapped.frames))
+    ego = owmm_steps.sample_observation(shard, i, "blank_ego")
+    assert np.all(ego.rgb == owmm_steps.GREY) and np.all(np.isinf(ego.depth))
+    assert np.array_equal(agent_image(ego.frames[0].rgb), shard.images(i)[0])
+
+
+def test_owmm_steps_paraphrase_uses_unseen_phrasing_with_the_same_names(tmp_path):
+    from scenarios.fetch.homes import INSTRUCTION_TEMPLATES
+
+    shard = _shard_of(tmp_path)
+    original = INSTRUCTION_TEMPLATES[0].format(object="red mug", receptacle="sofa", goal="kitchen table")
+    shard.samples[0]["instruction"] = original
+    obs = owmm_steps.sample_observation(shard, 0, "paraphrase")
+    assert obs.instruction != original and obs.instruction in {
+        t.format(object="red mug", receptacle="sofa", goal="kitchen table") for t in owmm_steps.UNSEEN_TEMPLATES}
+    assert not set(owmm_steps.UNSEEN_TEMPLATES) & set(INSTRUCTION_TEMPLATES)
+    with pytest.raises(ValueError, match="not in a generator phrasing"):
+        owmm_steps.sample_observation(shard, 1, "paraphrase")  # instruction "A"
+
+
+def test_owmm_steps_records_the_perturbation(tmp_path):
+    data = tmp_path / "val"
+    _dataset(data)
+    out = tmp_path / "steps.json"
+    owmm_steps.main(["--data", str(data), "--perturb", "blank_ego", "--out", str(out)], policy=FakePolicy())
+    assert json.loads(out.read_text())["perturb"] == "blank_ego"

@@ -148,6 +148,9 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
                 # Decisions whose outcome is in the history (a reply made in the very tick the
                 # episode ended is not counted; `decisions` counts every reply).
                 "steps": ep_status.seq, "decisions": last_action.seq,
+                # the policy's decide alone (moved under timing by app.py eval)
+                "seconds_per_decision": (round(last_action.decide_seconds_total / last_action.seq, 4)
+                                         if last_action.seq else None),
                 "done_reason": flags.done_reason or ({"ok": "time limit", "interrupted": "interrupted"}.get(status, "error")),
                 "object_final": [round(v, 4) for _, v in flags.extra],
                 "history": list(ep_status.history),

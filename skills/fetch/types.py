@@ -33,6 +33,11 @@ class AgentAction(Immutable):
     parsed: ParsedAction | ParseError | None = None
     # Simulation time of the decision [s].
     time: float = 0.0
+    # Wall time the policy's decide took for this decision, and summed over decisions 1..seq
+    # [s] (a measurement of the machine: summary.json's seconds_per_decision, not compared
+    # between runs).
+    decide_seconds: float = 0.0
+    decide_seconds_total: float = 0.0
 
 
 @dataclass(frozen=True, kw_only=True)

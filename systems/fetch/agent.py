@@ -9,6 +9,8 @@ even evaluated for it.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
@@ -118,12 +120,15 @@ class OwmmAgent(LeafSystem):
             X_WC=self._kin.X_WC(x[:self._nq]).GetAsMatrix4(), robot_q=x[:self._nq].copy(),
             world_state=np.asarray(self._world_state.Eval(context)).copy() if self._privileged else None,
             pose_graph=graph, status=status)
+        t0 = time.perf_counter()
         try:
             reply = self._policy.decide_privileged(full) if self._privileged else self._policy.decide(obs)
         except Exception as e:  # a broken policy is an invalid reply, not a crash
             reply = f"<policy error: {type(e).__name__}: {e}>"
+        dt = time.perf_counter() - t0
         parsed = parse_reply(reply)
-        action = AgentAction(seq=last.seq + 1, reply=str(reply), parsed=parsed, time=context.get_time())
+        action = AgentAction(seq=last.seq + 1, reply=str(reply), parsed=parsed, time=context.get_time(),
+                             decide_seconds=dt, decide_seconds_total=last.decide_seconds_total + dt)
         if self._on_decision is not None:
             self._on_decision(full, action)
         state.get_mutable_abstract_state(self._state).set_value(action)
