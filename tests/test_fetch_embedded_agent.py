@@ -187,3 +187,28 @@ def test_training_twice_with_the_same_seed_gives_identical_weights(tmp_path):
     b = load_file(str(_train(tmp_path, "b", seed=5)[0]))
     assert a.keys() == b.keys()
     assert all(bool((a[k] == b[k]).all()) for k in a)
+
+
+def test_name_dropout_gives_training_decisions_the_generic_names_of_an_unparsed_instruction(tmp_path, monkeypatch):
+    import torch
+
+    from vlm.fetch import train_agent
+    from vlm.fetch.embedded_agent import ARCH
+
+    data = train_agent.load_data([_dataset(tmp_path / "d", "train", [7])])
+    train_agent.embed_strings([data])
+    lab = train_agent.labels(data)
+    rows = np.arange(len(data["samples"]))
+    dim = ARCH["text_dim"]
+    table = {s: i for i, s in enumerate(sorted({*(t for r in data["samples"] for t in
+                                                  train_agent.text_fields(r["instruction"], r["history"], r["outcomes"])),
+                                                "object", "receptacle", "goal"}))}
+    kept = train_agent.collate(data, lab, rows)["text"].reshape(len(rows), -1, dim)  # no generator: no dropout
+    assert torch.allclose(kept[:, 2], torch.from_numpy(data["text_table"][table["red mug"]]))
+    monkeypatch.setattr(train_agent, "NAME_DROPOUT", 1.0)
+    dropped = train_agent.collate(data, lab, rows, torch.Generator().manual_seed(0))["text"].reshape(len(rows), -1, dim)
+    assert torch.allclose(dropped[:, 2], torch.from_numpy(data["text_table"][table["object"]]))
+    for r, s in zip(dropped, data["samples"]):
+        target = "goal" if holding(s["outcomes"]) else "receptacle"
+        assert torch.allclose(r[3], torch.from_numpy(data["text_table"][table[target]]))
+    assert torch.allclose(dropped[:, :2], kept[:, :2])  # the instruction and history stay

@@ -13,7 +13,8 @@ Losses: action cross-entropy (all decisions); frame cross-entropy over the 8 fra
 with the gold action): cross-entropy of the grid cell holding the box centre + L1 of the
 cell's box (normalised 0..1 coordinates) + GIoU. Augmentation that leaves every label valid:
 per-image brightness x U(0.75, 1.25), per-channel gain x U(0.9, 1.1), Gaussian noise
-(sigma 0.01); no flips or shifts (they would move the boxes). Adam, one-cycle learning rate;
+(sigma 0.01); no flips or shifts (they would move the boxes); and NAME_DROPOUT of the
+decisions get the generic name phrases of an instruction the agent cannot parse. Adam, one-cycle learning rate;
 the epoch with the best held-out decision accuracy is kept. `max_hours` stops training after
 the batch that crosses it (the held-out pass and the write still happen).
 
@@ -55,6 +56,12 @@ from vlm.fetch.metrics import IOU_THRESHOLD, iou
 log = logging.getLogger(__name__)
 
 CHUNK = 16  # decisions of one episode per chunk
+# Share of training decisions whose object / target-receptacle phrases are replaced by the
+# generic words an agent falls back to when it cannot parse the instruction's wording
+# (embedded_agent.parse_instruction): the agent must then find the frame and the box from
+# the whole-instruction embedding, as it must for a phrasing no generator template uses.
+NAME_DROPOUT = 0.2
+_UNPARSEABLE = "\x00"  # matches no instruction pattern -> FALLBACK_NAMES
 BOX_L1, BOX_GIOU, BOX_CELL = 5.0, 1.0, 1.0  # box loss weights
 
 
@@ -140,13 +147,17 @@ def embed_strings(datasets: list[dict]) -> None:
 
     fields = [[text_fields(x.get("instruction", ""), x.get("history", ""), x.get("outcomes", ()))
                for x in d["samples"]] for d in datasets]
-    strings = sorted({t for f in fields for row in f for t in row})
+    # The same decisions as an agent sees them when the instruction's wording is not one it
+    # can parse (the generic words of FALLBACK_NAMES): the NAME_DROPOUT augmentation.
+    unparsed = [[text_fields(_UNPARSEABLE, "", x.get("outcomes", ()))[2:] for x in d["samples"]] for d in datasets]
+    strings = sorted({t for f in fields + unparsed for row in f for t in row})
     t0 = time.perf_counter()
     table = Embedder().encode(strings, batch_size=128) if strings else np.zeros((0, ARCH["text_dim"]), np.float32)
     log.info("embedded %d distinct strings with MiniLM in %.1f s", len(strings), time.perf_counter() - t0)
     index = {t: i for i, t in enumerate(strings)}
-    for d, f in zip(datasets, fields):
+    for d, f, u in zip(datasets, fields, unparsed):
         d["text_idx"] = np.array([[index[t] for t in row] for row in f], np.int64)
+        d["names_unparsed_idx"] = np.array([[index[t] for t in row] for row in u], np.int64).reshape(-1, 2)
         d["text_table"] = table
 
 
@@ -197,7 +208,12 @@ def collate(data: dict, lab: dict, rows: np.ndarray, gen=None) -> dict:
     ego_idx = E * NUM_FRAMES + np.arange(B)
     bi = lab["box_image"][rows]
     ref_idx = np.where(bi > 0, frame_idx[np.arange(B), np.clip(bi - 1, 0, NUM_FRAMES - 1)], ego_idx)
-    text = data["text_table"][data["text_idx"][rows]].reshape(B, -1)
+    idx = data["text_idx"][rows]
+    if gen is not None and NAME_DROPOUT > 0:  # some decisions without the parsed names
+        drop = (torch.rand(B, generator=gen) < NAME_DROPOUT).numpy()
+        idx = idx.copy()
+        idx[drop, 2:] = data["names_unparsed_idx"][rows][drop]
+    text = data["text_table"][idx].reshape(B, -1)
     onehot = np.eye(len(ACTIONS), dtype=np.float32)[lab["action"][rows]]
     t = torch.from_numpy
     return {"x": x, "frame_idx": t(frame_idx), "ego_idx": t(ego_idx), "ref_idx": t(ref_idx),
