@@ -97,6 +97,7 @@ def test_train_agent_writes_weights_and_a_model_card(trained):
     assert out.is_file() and out.stat().st_size < 50e6
     text = card.read_text()
     assert "Held-out numbers" in text and "action accuracy" in text and "What it does not do" in text
+    assert "Reproduce" in text and "python app.py train-agent --data " in text and "--epochs 1 --batch 8" in text
 
 
 def test_decide_returns_a_reply_the_parser_accepts_twice_the_same(trained):

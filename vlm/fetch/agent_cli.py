@@ -35,6 +35,17 @@ def register(subparsers) -> None:
     p.set_defaults(func=cmd_train_agent)
 
 
+def _command(args) -> str:
+    """The train-agent command line that reproduces this training (defaults spelled out)."""
+    parts = ["python app.py train-agent", "--data", *args.data]
+    parts += ["--val", *args.val] if args.val else ["--holdout", str(args.holdout)]
+    parts += ["--epochs", str(args.epochs), "--batch", str(args.batch), "--lr", str(args.lr), "--seed", str(args.seed),
+              "--threads", str(min(2, args.threads))]
+    if args.max_hours is not None:
+        parts += ["--max-hours", str(args.max_hours)]
+    return " ".join(parts)
+
+
 def cmd_train_agent(args) -> int:
     from vlm.fetch.embedded_agent import CARD, WEIGHTS
     from vlm.fetch.train_agent import train
@@ -48,7 +59,7 @@ def cmd_train_agent(args) -> int:
     meta = train(data=[Path(d) for d in args.data], val=[Path(d) for d in args.val] if args.val else None,
                  holdout=args.holdout, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed,
                  threads=min(2, args.threads), out=out, card=Path(args.card) if args.card else CARD,
-                 max_hours=args.max_hours)
+                 max_hours=args.max_hours, command=_command(args))
     v = meta["val_metrics"]
 
     def pct(x):

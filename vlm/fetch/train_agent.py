@@ -382,7 +382,7 @@ def agent_check(net, data: dict, max_episodes: int = 20) -> dict:
 
 def train(*, data: list[Path], val: list[Path] | None = None, holdout: float | None = None, epochs: int = 12,
           batch: int = 64, lr: float = 2e-3, seed: int = 0, threads: int = 2, out: Path = WEIGHTS,
-          card: Path | None = CARD, max_hours: float | None = None) -> dict:
+          card: Path | None = CARD, max_hours: float | None = None, command: str | None = None) -> dict:
     import torch
 
     torch.manual_seed(seed)
@@ -453,7 +453,7 @@ def train(*, data: list[Path], val: list[Path] | None = None, holdout: float | N
             "epochs_run": len(history), "stopped_early": stopped, "best_epoch": best[1], "batch": batch, "lr": lr,
             "seed": seed, "threads": threads, "train_seconds": round(train_s, 1), "val_metrics": best[3],
             "history": history, "torch": torch.__version__, "cpu": platform.processor() or platform.machine(),
-            "parameters": int(sum(p.numel() for p in net.parameters()))}
+            "parameters": int(sum(p.numel() for p in net.parameters())), "command": command}
     meta["agent"] = agent_check(net, va)
     log.info("whole agent on %d held-out decisions: %.1f %% parsed, action %.1f %%, decision %.1f %%; %.1f ms per "
              "decision (median, 1 thread; p90 %.1f, first of an episode %.1f)", meta["agent"]["n"],
@@ -498,6 +498,8 @@ def write_card(path: Path, weights: Path, meta: dict) -> None:
     holdout = (f"the last {meta['holdout']:.0%} of the training directories' episodes by seed" if meta["holdout"]
                else "separate directories")
     gen = json.dumps([m["generator"] for m in meta["train"]["manifests"]])[:600]
+    reproduce = (f"\nReproduce (same data, same seed: identical weights on this torch build): `{meta['command']}`"
+                 if meta.get("command") else "")
     text = f"""# Model card: owmm_embedded (the Fetch's embedded OWMM agent)
 
 **File**: `{weights.name}` ({meta['file_bytes'] / 1e6:.2f} MB, safetensors, {meta['parameters']:,} parameters;
@@ -524,7 +526,7 @@ Held-out split: {holdout}.
 **Training**: {meta['epochs_run']} of {meta['epochs']} epochs{' (stopped by --max-hours)' if meta['stopped_early'] else ''},
 batch {meta['batch']}, Adam, one-cycle LR max {meta['lr']}, seed {meta['seed']}, deterministic torch algorithms,
 {meta['threads']} CPU threads ({meta['cpu']}, torch {meta['torch']}); {meta['train_seconds'] / 60:.1f} min.
-Best epoch by held-out decision accuracy: {meta['best_epoch']}.
+Best epoch by held-out decision accuracy: {meta['best_epoch']}.{reproduce}
 
 | epoch | train loss | val loss | action | frame | box IoU | centre error | decision |
 | --- | --- | --- | --- | --- | --- | --- | --- |
