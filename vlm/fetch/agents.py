@@ -49,7 +49,10 @@ def make_policy(agent: str | AgentSpec, *, replies=()):
     if spec.kind == "embedded":
         from vlm.fetch.embedded_agent import EmbeddedAgent
 
-        return EmbeddedAgent.load(spec.target or None, threads=_number(spec, "threads", 2, int, 1, 64))
+        # One torch thread by default: the simulation and other eval workers share the cores,
+        # and two threads on a loaded 2-core machine made a decision ~5x slower (590 vs 111 ms
+        # median in owmm_steps with the dataset generator running).
+        return EmbeddedAgent.load(spec.target or None, threads=_number(spec, "threads", 1, int, 1, 64))
     image_size = _number(spec, "image_size", 512, int, 16, 4096)
     if spec.kind == "hf":
         from vlm.fetch.hf_agent import HfAgent

@@ -431,7 +431,7 @@ class EmbeddedAgent:
     FRAME_CACHE = 64  # scene-frame feature maps kept (8 per episode)
     TEXT_CACHE = 4096  # MiniLM embeddings kept
 
-    def __init__(self, *, net, arch: dict, meta: dict, path: Path, threads: int = 2):
+    def __init__(self, *, net, arch: dict, meta: dict, path: Path, threads: int = 1):
         import torch
 
         from rag.embedder import Embedder
@@ -446,7 +446,7 @@ class EmbeddedAgent:
         self._lock = threading.Lock()
 
     @classmethod
-    def load(cls, path: Path | str | None = None, threads: int = 2) -> EmbeddedAgent:
+    def load(cls, path: Path | str | None = None, threads: int = 1) -> EmbeddedAgent:
         p = Path(path) if path is not None else WEIGHTS
         net, arch, meta = load_weights(p)
         agent = cls(net=net, arch=arch, meta=meta, path=p, threads=threads)
