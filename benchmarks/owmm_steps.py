@@ -42,7 +42,8 @@ answers from something else):
 
 Rows are grouped by the gold action (samples whose gold action is invalid are skipped and
 counted). Prints a Markdown table with the paper's OWMM-VLM-38B figures as a reference line and
-writes a JSON report (the metrics and one record per sample).
+a line that sorts the wrong decisions by kind, and writes a JSON report (the metrics, the
+wrong-decision counts and one record per sample).
 """
 from __future__ import annotations
 
@@ -110,6 +111,30 @@ def summarize(records: list[dict]) -> dict:
             "parse_failure_rate": mean(r["parse_error"] is not None for r in records),
             "ms_median": float(np.median(ms)) if ms else None,
             "ms_p90": float(np.percentile(ms, 90)) if ms else None}
+
+
+def wrong_decisions(records: list[dict]) -> dict:
+    """What the wrong decisions were: counts of unparsed replies, wrong actions (gold -> reply,
+    and how many at an episode's first step), wrong frames and boxes with IoU < IOU_THRESHOLD."""
+    wrong = [r for r in records if not r["correct"]]
+    actions: dict[str, int] = {}
+    for r in wrong:
+        if r["parse_error"] is None and not r["action_ok"]:
+            key = f"{r['gold_action']} -> {r['action']}"
+            actions[key] = actions.get(key, 0) + 1
+    return {"n": len(wrong), "parse_failures": sum(r["parse_error"] is not None for r in wrong),
+            "wrong_action": actions,
+            "wrong_action_first_step": sum(r["parse_error"] is None and not r["action_ok"] and r.get("step") == 1
+                                           for r in wrong),
+            "wrong_frame": sum(r["action_ok"] and r["gold_action"] == "search_scene_frame" for r in wrong),
+            "box_below_threshold": sum(r["action_ok"] and r["gold_action"] in BOX_ACTIONS for r in wrong)}
+
+
+def wrong_line(w: dict) -> str:
+    actions = ", ".join(f"{k} {n}" for k, n in sorted(w["wrong_action"].items())) or "none"
+    return (f"wrong decisions: {w['n']} (unparsed {w['parse_failures']}; wrong action: {actions}, of them at step 1: "
+            f"{w['wrong_action_first_step']}; wrong frame {w['wrong_frame']}; box IoU < {IOU_THRESHOLD} "
+            f"{w['box_below_threshold']})")
 
 
 # -- suites that try to break the agent ----------------------------------------------------------
@@ -262,17 +287,19 @@ def main(argv=None, *, policy=None) -> int:
     metrics = {a: summarize([r for r in records if r["gold_action"] == a]) for a in ACTIONS}
     metrics["all"] = summarize(records)
     md = table(metrics)
+    wrong = wrong_decisions(records)
     report = {"agent": agent_name(policy), "agent_spec": args.agent,
               "data": [{k: m.get(k) for k in ("dir", "split", "episodes", "decisions", "generator")} for m in manifests],
               "limit": args.limit, "perturb": args.perturb, "skipped_invalid_gold": skipped, "iou_threshold": IOU_THRESHOLD,
               "camera_size": list(CAMERA_SIZE), "wall_seconds": round(wall, 2), "metrics": metrics,
-              "reference": REFERENCE, "table": md, "samples": records}
+              "reference": REFERENCE, "table": md, "wrong_decisions": wrong, "samples": records}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
     tmp.write_text(json.dumps(report, indent=1) + "\n")
     os.replace(tmp, out)
     print(md)
+    print(wrong_line(wrong))
     print(f"{len(records)} samples ({skipped} skipped: invalid gold action) in {wall:.1f} s; wrote {out}")
     return 0
 

@@ -205,3 +205,19 @@ def test_owmm_steps_records_the_perturbation(tmp_path):
     out = tmp_path / "steps.json"
     owmm_steps.main(["--data", str(data), "--perturb", "blank_ego", "--out", str(out)], policy=FakePolicy())
     assert json.loads(out.read_text())["perturb"] == "blank_ego"
+
+
+def test_owmm_steps_sorts_the_wrong_decisions_by_kind(tmp_path, capsys):
+    data = tmp_path / "val"
+    _dataset(data)
+    out = tmp_path / "steps.json"
+    owmm_steps.main(["--data", str(data), "--out", str(out)], policy=FakePolicy())
+    wrong = json.loads(out.read_text())["wrong_decisions"]
+    # episode "B": a wrong frame, a nav box with IoU 1/7, an unparsable pick reply
+    assert wrong == {"n": 3, "parse_failures": 1, "wrong_action": {}, "wrong_action_first_step": 0,
+                     "wrong_frame": 1, "box_below_threshold": 1}
+    assert "wrong decisions: 3 (unparsed 1; wrong action: none" in capsys.readouterr().out
+    records = [{"correct": False, "parse_error": None, "action_ok": False, "gold_action": "nav_to_point",
+                "action": "search_scene_frame", "step": 1}]
+    assert owmm_steps.wrong_decisions(records)["wrong_action"] == {"nav_to_point -> search_scene_frame": 1}
+    assert owmm_steps.wrong_decisions(records)["wrong_action_first_step"] == 1
