@@ -55,7 +55,7 @@ def test_expert_solves_full_test_episodes(seed):
     from diagrams.fetch.run import run_episode
     from scenarios.fetch.homes import make_episode
 
-    sc = load_scenario(scenario_path("pick_place"))
+    sc = load_scenario(scenario_path("pick_place"), overrides={"agent": "expert"})
     s = run_episode(episode=make_episode(seed), scenario=sc)
     assert s["success_strict"], s["history"]
 

@@ -3,7 +3,7 @@
 # scenarios/fetch/schema.py (every field documented there).
 description: "Fetch in a generated home moves an object between receptacles (OWMM-Agent actions)"
 seed: 900000          # test split (seeds 900000..); override with --seed
-agent: expert         # scripted expert reading the ground truth
+agent: embedded       # the network trained here (models/fetch/owmm_embedded.safetensors); expert: the scripted expert reading the ground truth
 max_steps: 20         # decision budget
 max_sim_time: 400.0   # [s]
 plant:

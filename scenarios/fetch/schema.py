@@ -161,10 +161,11 @@ class FetchScenario:
     camera: CameraConfig = field(default_factory=default_head_camera)
     # PD gains of every actuated joint.
     gains: FetchGains = field(default_factory=FetchGains)
-    # Agent (AGENT_SPEC_HELP): "expert" (scripted, reads ground truth), "replay" (replies
-    # from `replies`), "embedded[:WEIGHTS]" (the network trained here), "hf:DIR[,options]"
-    # (a local transformers checkpoint), "openai:URL[,options]" (an OpenAI-compatible server).
-    agent: str = "expert"
+    # Agent (AGENT_SPEC_HELP): "embedded[:WEIGHTS]" (the network trained here, deciding from
+    # the Observation; the default since it met issue 14's episode goals), "expert" (scripted,
+    # reads ground truth), "replay" (replies from `replies`), "hf:DIR[,options]" (a local
+    # transformers checkpoint), "openai:URL[,options]" (an OpenAI-compatible server).
+    agent: str = "embedded"
     # Replies for the "replay" agent, one per decision (used by tests and demos).
     replies: list[str] = field(default_factory=list)
     # Decision budget: the episode stops after this many agent replies.

@@ -2,7 +2,7 @@
 # choose the home (homes and tasks are generated from the seed).
 description: "Generated test-split home, 320x240 camera (choose the home with --seed)"
 seed: 900003
-agent: expert
+agent: embedded       # the trained network; `--agent expert` for the scripted expert
 max_steps: 20
 max_sim_time: 400.0
 camera:
