@@ -5,7 +5,7 @@ station.py), the skills, and the decision layer, wired by port name.
       scene_frames (ConstantValueSource: the 8 frozen pose-graph frames) ─► OwmmAgent, ActionDispatcher
       OwmmAgent (policy) ─► action ─► ActionDispatcher ─► nav_command ─► FetchNavigation (base, head)
                                                       └─► arm_command ─► FetchArm (+ diff IK integrator)
-      FetchNavigation + FetchArm ─► FetchCommandMux ─► station fetch_desired_state
+      FetchNavigation + FetchArm ─► command_mux ─► station fetch_desired_state
       ActionDispatcher status (outcome text, history) ─► OwmmAgent;  EpisodeMonitor watches it all.
 
 The scene frames are rendered with the station Diagram itself (a scratch context) before it
@@ -36,7 +36,7 @@ from skills.fetch.arm import ArmParams
 from skills.fetch.navigation import GridPlanner, NavParams
 from skills.fetch.pose_graph import PoseGraph, render_pose_graph, sample_frame_specs
 from systems.fetch.arm import FetchArm
-from systems.fetch.command_mux import FetchCommandMux
+from systems.fetch.command_mux import make_command_mux
 from systems.fetch.navigation import FetchNavigation
 
 # Joint speed limit of the arm joints in differential IK [rad/s], tool speed limits [m/s, rad/s].
@@ -134,7 +134,7 @@ def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=No
     arm_params = ArmParams()
     arm = builder.AddNamedSystem("arm", FetchArm(kinematics=FetchKinematics(plant=control_plant), params=arm_params))
     diff_ik = builder.AddNamedSystem("diff_ik", make_diff_ik(control_plant, kinematics, arm_params.period))
-    mux = builder.AddNamedSystem("command_mux", FetchCommandMux())
+    mux = builder.AddSystem(make_command_mux())
     builder.Connect(fetch_state, navigation.get_robot_state_input_port())
     builder.Connect(fetch_state, arm.get_robot_state_input_port())
     # (Drake's integrator has no port accessors in pydrake: its ports by name.)
@@ -142,11 +142,11 @@ def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=No
     builder.Connect(arm.get_X_WE_desired_output_port(), diff_ik.GetInputPort("X_AE_desired"))
     builder.Connect(arm.get_use_robot_state_output_port(), diff_ik.GetInputPort("use_robot_state"))
     builder.Connect(diff_ik.GetOutputPort("joint_positions"), arm.get_ik_positions_input_port())
-    builder.Connect(navigation.get_base_desired_output_port(), mux.get_base_desired_input_port())
-    builder.Connect(navigation.get_head_desired_output_port(), mux.get_head_desired_input_port())
-    builder.Connect(arm.get_arm_desired_output_port(), mux.get_arm_desired_input_port())
-    builder.Connect(arm.get_gripper_desired_output_port(), mux.get_gripper_desired_input_port())
-    builder.Connect(mux.get_desired_state_output_port(), station.GetInputPort("fetch_desired_state"))
+    builder.Connect(navigation.get_base_desired_output_port(), mux.GetInputPort("base_desired"))
+    builder.Connect(navigation.get_head_desired_output_port(), mux.GetInputPort("head_desired"))
+    builder.Connect(arm.get_arm_desired_output_port(), mux.GetInputPort("arm_desired"))
+    builder.Connect(arm.get_gripper_desired_output_port(), mux.GetInputPort("gripper_desired"))
+    builder.Connect(mux.GetOutputPort("desired_state"), station.GetInputPort("fetch_desired_state"))
 
     if policy is not None:
         _add_decision_layer(builder, station, navigation, arm, control_plant, scenario, policy, scene_frames,

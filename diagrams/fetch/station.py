@@ -6,7 +6,7 @@ examples/hardware_sim and the manipulation course's MakeHardwareStation). The sk
 the agent are composed around it in diagrams/fetch/pipeline.py.
 
     fetch_desired_state ─► ZeroOrderHold ─► plant PD actuators (desired state)
-    plant fetch state ─► FetchGravityCompensation ─► ZeroOrderHold ─► plant actuation
+    plant fetch state ─► gravity_compensation ─► ZeroOrderHold ─► plant actuation
     plant world_state ─► MultibodyPositionToGeometryPose ─► render SceneGraph ─► RgbdSensor (head)
       ─► head_camera_{color,depth,label}_image
 
@@ -48,7 +48,7 @@ from models.fetch.robot import ARM8, CARRY, add_fetch, make_control_plant
 from scenarios.fetch.homes import Episode
 from scenarios.fetch.schema import FetchGains, FetchScenario
 from skills.fetch.geometry import Intrinsics
-from systems.fetch.gravity_compensation import FetchGravityCompensation
+from systems.fetch.gravity_compensation import make_gravity_compensation
 
 # The station's exported ports (the pipeline connects to these names).
 INPUTS = ("fetch_desired_state",)
@@ -121,15 +121,14 @@ class FetchStation(Diagram):
         # are sampled at `control_period` (zero-order holds), so the Python systems upstream
         # run at that rate rather than at every plant step.
         robot_state = plant.get_state_output_port(self.fetch)
-        self.gravity = builder.AddNamedSystem("gravity_compensation",
-                                              FetchGravityCompensation(plant=make_control_plant()))
+        gravity = builder.AddSystem(make_gravity_compensation(plant=make_control_plant()))
         desired = plant.get_desired_state_input_port(self.fetch)
         actuation = plant.get_actuation_input_port(self.fetch)
         hold_q = builder.AddNamedSystem("desired_state_hold", ZeroOrderHold(scenario.control_period, desired.size()))
         hold_u = builder.AddNamedSystem("gravity_hold", ZeroOrderHold(scenario.control_period, actuation.size()))
-        builder.Connect(robot_state, self.gravity.get_robot_state_input_port())
+        builder.Connect(robot_state, gravity.GetInputPort("robot_state"))
         builder.Connect(hold_q.get_output_port(), desired)
-        builder.Connect(self.gravity.get_actuation_output_port(), hold_u.get_input_port())
+        builder.Connect(gravity.GetOutputPort("actuation"), hold_u.get_input_port())
         builder.Connect(hold_u.get_output_port(), actuation)
 
         builder.ExportInput(hold_q.get_input_port(), "fetch_desired_state")

@@ -2,17 +2,38 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import MatrixGain, Multiplexer
 
 from models.fetch.robot import ARM8, BASE, FINGERS, HEAD, JOINTS
 
+# The parts in input order: (port name, joints, whether the part carries velocities too).
+PARTS = (("base_desired", BASE, True), ("head_desired", HEAD, False),
+         ("arm_desired", ARM8, False), ("gripper_desired", FINGERS, False))
 
-class FetchCommandMux(LeafSystem):
+
+def command_matrix() -> np.ndarray:
+    """P with desired_state = P @ [base_desired; head_desired; arm_desired; gripper_desired]:
+    every position goes to its joint's index in JOINTS (actuator order), the base's
+    velocities to theirs, every other desired velocity is zero."""
+    n = len(JOINTS)
+    index = {name: i for i, name in enumerate(JOINTS)}
+    columns = []
+    for _, joints, with_velocity in PARTS:
+        columns += [index[j] for j in joints]
+        if with_velocity:
+            columns += [n + index[j] for j in joints]
+    P = np.zeros((2 * n, len(columns)))
+    P[columns, np.arange(len(columns))] = 1.0
+    return P
+
+
+def make_command_mux() -> Diagram:
     """[q_d; v_d] in actuator order (JOINTS) from the base, head, arm and finger targets.
 
     .. pydrake_system::
 
-        name: FetchCommandMux
+        name: command_mux
         input_ports:
         - base_desired
         - head_desired
@@ -22,46 +43,18 @@ class FetchCommandMux(LeafSystem):
         - desired_state
 
     `base_desired` is [x, y, yaw, vx, vy, vyaw]; the other parts are positions (their
-    desired velocities are zero, so the PD's D term damps them).
+    desired velocities are zero, so the PD's D term damps them). Drake's Multiplexer and
+    MatrixGain (C++, a function of the inputs only), evaluated at every control sample;
+    the Python LeafSystem it replaces took 2.0 s of a 45 s episode under cProfile (issue 13 §5).
     """
-
-    def __init__(self):
-        super().__init__()
-        self._base = self.DeclareVectorInputPort("base_desired", 2 * len(BASE))
-        self._head = self.DeclareVectorInputPort("head_desired", len(HEAD))
-        self._arm = self.DeclareVectorInputPort("arm_desired", len(ARM8))
-        self._grip = self.DeclareVectorInputPort("gripper_desired", len(FINGERS))
-        index = {n: i for i, n in enumerate(JOINTS)}
-        self._ib = [index[n] for n in BASE]
-        self._ih = [index[n] for n in HEAD]
-        self._ia = [index[n] for n in ARM8]
-        self._ig = [index[n] for n in FINGERS]
-        # A function of the inputs only (no time, state or parameters).
-        self._desired_state = self.DeclareVectorOutputPort("desired_state", 2 * len(JOINTS), self._calc,
-                                                           prerequisites_of_calc={self.all_input_ports_ticket()})
-
-    def get_base_desired_input_port(self):
-        return self._base
-
-    def get_head_desired_input_port(self):
-        return self._head
-
-    def get_arm_desired_input_port(self):
-        return self._arm
-
-    def get_gripper_desired_input_port(self):
-        return self._grip
-
-    def get_desired_state_output_port(self):
-        return self._desired_state
-
-    def _calc(self, context, output: BasicVector):
-        n = len(JOINTS)
-        x = np.zeros(2 * n)
-        b = self._base.Eval(context)
-        x[self._ib] = b[:len(BASE)]
-        x[[n + i for i in self._ib]] = b[len(BASE):]
-        x[self._ih] = self._head.Eval(context)
-        x[self._ia] = self._arm.Eval(context)
-        x[self._ig] = self._grip.Eval(context)
-        output.SetFromVector(x)
+    builder = DiagramBuilder()
+    sizes = [len(joints) * (2 if with_velocity else 1) for _, joints, with_velocity in PARTS]
+    mux = builder.AddNamedSystem("parts", Multiplexer(sizes))
+    gain = builder.AddNamedSystem("to_actuator_order", MatrixGain(command_matrix()))
+    builder.Connect(mux.get_output_port(0), gain.get_input_port())
+    for k, (name, _, _) in enumerate(PARTS):
+        builder.ExportInput(mux.get_input_port(k), name)
+    builder.ExportOutput(gain.get_output_port(), "desired_state")
+    diagram = builder.Build()
+    diagram.set_name("command_mux")
+    return diagram

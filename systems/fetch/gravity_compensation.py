@@ -1,45 +1,41 @@
-"""FetchGravityCompensation: the Fetch's feed-forward gravity torques from the robot-only
-control plant (models/fetch/robot.py), one entry per actuator.
+"""The Fetch's feed-forward gravity torques from the robot-only control plant
+(models/fetch/robot.py), one entry per actuator.
 """
 from __future__ import annotations
 
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.controllers import InverseDynamics
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import MatrixGain
 
 from models.fetch.robot import make_control_plant
 
 
-class FetchGravityCompensation(LeafSystem):
-    """Feed-forward actuation that cancels gravity on the robot's joints (added by the plant
-    to its PD actuators' output).
+def make_gravity_compensation(*, plant: MultibodyPlant | None = None) -> Diagram:
+    """Feed-forward actuation u = -Bᵀ τ_g(q) that cancels gravity on the robot's joints
+    (added by the plant to its PD actuators' output).
 
     .. pydrake_system::
 
-        name: FetchGravityCompensation
+        name: gravity_compensation
         input_ports:
         - robot_state
         output_ports:
         - actuation
+
+    Drake's InverseDynamics in gravity-compensation mode on the control plant, then the
+    transposed actuation matrix, both C++ (the Python LeafSystem it replaces took 1.2 s of
+    a 45 s episode under cProfile, issue 13 §5). The diagram keeps `plant` alive.
     """
-
-    def __init__(self, *, plant: MultibodyPlant | None = None):
-        super().__init__()
-        self._plant = plant or make_control_plant()
-        self._context = self._plant.CreateDefaultContext()
-        self._B = self._plant.MakeActuationMatrix()
-        self._nq = self._plant.num_positions()
-        self._state = self.DeclareVectorInputPort("robot_state", self._plant.num_multibody_states())
-        self._actuation = self.DeclareVectorOutputPort("actuation", self._B.shape[1], self._calc,
-                                                       prerequisites_of_calc={self._state.ticket()})
-
-    def get_robot_state_input_port(self):
-        return self._state
-
-    def get_actuation_output_port(self):
-        return self._actuation
-
-    def _calc(self, context, output: BasicVector):
-        x = self._state.Eval(context)
-        self._plant.SetPositions(self._context, x[:self._nq])
-        tau_g = self._plant.CalcGravityGeneralizedForces(self._context)
-        output.SetFromVector(-self._B.T @ tau_g)
+    plant = plant or make_control_plant()
+    builder = DiagramBuilder()
+    gravity = builder.AddNamedSystem("inverse_dynamics", InverseDynamics(
+        plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation))
+    to_actuators = builder.AddNamedSystem("to_actuators", MatrixGain(plant.MakeActuationMatrix().T))
+    builder.Connect(gravity.GetOutputPort("generalized_force"), to_actuators.get_input_port())
+    builder.ExportInput(gravity.GetInputPort("estimated_state"), "robot_state")
+    builder.ExportOutput(to_actuators.get_output_port(), "actuation")
+    diagram = builder.Build()
+    diagram.set_name("gravity_compensation")
+    diagram._control_plant = plant  # InverseDynamics holds a raw pointer to it
+    return diagram
