@@ -40,14 +40,14 @@ from skills.fetch.types import (
     NavCommand,
 )
 from systems.fetch.arm import FetchArm
-from systems.fetch.command_mux import make_command_mux
-from systems.fetch.gravity_compensation import make_gravity_compensation
+from systems.fetch.command_mux import FetchCommandMux
+from systems.fetch.gravity_compensation import FetchGravityCompensation
 from systems.fetch.navigation import FetchNavigation
 
 
 # -- gravity_compensation ------------------------------------------------------------------
 def test_gravity_compensation_is_minus_the_gravity_forces_of_each_actuated_joint(control_plant):
-    system = make_gravity_compensation(plant=control_plant)
+    system = FetchGravityCompensation(plant=control_plant)
     context = system.CreateDefaultContext()
     x = robot_x(base=(1.0, -2.0, 0.7), q8=Q8_BENT, head=(0.3, 0.6), fingers=(0.03, 0.03))
     system.GetInputPort("robot_state").FixValue(context, x)
@@ -64,7 +64,7 @@ def test_gravity_compensation_is_minus_the_gravity_forces_of_each_actuated_joint
 
 
 def test_gravity_compensation_holds_the_robot_still_at_rest(control_plant):
-    system = make_gravity_compensation(plant=control_plant)
+    system = FetchGravityCompensation(plant=control_plant)
     context = system.CreateDefaultContext()
     x = robot_x(q8=Q8_BENT, head=(-0.4, 0.8))
     system.GetInputPort("robot_state").FixValue(context, x)
@@ -81,7 +81,7 @@ def test_gravity_compensation_holds_the_robot_still_at_rest(control_plant):
 
 
 def test_gravity_compensation_is_zero_on_unloaded_joints_and_the_weight_above_the_torso_lift(control_plant):
-    system = make_gravity_compensation(plant=control_plant)
+    system = FetchGravityCompensation(plant=control_plant)
     context = system.CreateDefaultContext()
     system.GetInputPort("robot_state").FixValue(context, robot_x(base=(0.5, 0.5, 1.0), q8=Q8_BENT, head=(0.7, 0.5)))
     u = out(system, context, "actuation")
@@ -99,7 +99,7 @@ def test_gravity_compensation_is_zero_on_unloaded_joints_and_the_weight_above_th
 
 # -- command_mux ---------------------------------------------------------------------------
 def test_command_mux_places_each_part_at_the_plants_joint_indices_of_the_desired_state(control_plant):
-    mux = make_command_mux()
+    mux = FetchCommandMux()
     context = mux.CreateDefaultContext()
     base, head = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], [7.0, 8.0]
     arm, grip = [11.0 + k for k in range(8)], [21.0, 22.0]

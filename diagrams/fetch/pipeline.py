@@ -36,7 +36,7 @@ from skills.fetch.arm import ArmParams
 from skills.fetch.navigation import GridPlanner, NavParams
 from skills.fetch.pose_graph import PoseGraph, render_pose_graph, sample_frame_specs
 from systems.fetch.arm import FetchArm
-from systems.fetch.command_mux import make_command_mux
+from systems.fetch.command_mux import FetchCommandMux
 from systems.fetch.navigation import FetchNavigation
 
 # Joint speed limit of the arm joints in differential IK [rad/s], tool speed limits [m/s, rad/s].
@@ -134,7 +134,7 @@ def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=No
     arm_params = ArmParams()
     arm = builder.AddNamedSystem("arm", FetchArm(kinematics=FetchKinematics(plant=control_plant), params=arm_params))
     diff_ik = builder.AddNamedSystem("diff_ik", make_diff_ik(control_plant, kinematics, arm_params.period))
-    mux = builder.AddSystem(make_command_mux())
+    mux = builder.AddSystem(FetchCommandMux())
     builder.Connect(fetch_state, navigation.get_robot_state_input_port())
     builder.Connect(fetch_state, arm.get_robot_state_input_port())
     # (Drake's integrator has no port accessors in pydrake: its ports by name.)

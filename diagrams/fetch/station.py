@@ -48,7 +48,7 @@ from models.fetch.robot import ARM8, CARRY, add_fetch, make_control_plant
 from scenarios.fetch.homes import Episode
 from scenarios.fetch.schema import FetchGains, FetchScenario
 from skills.fetch.geometry import Intrinsics
-from systems.fetch.gravity_compensation import make_gravity_compensation
+from systems.fetch.gravity_compensation import FetchGravityCompensation
 
 # The station's exported ports (the pipeline connects to these names).
 INPUTS = ("fetch_desired_state",)
@@ -121,7 +121,7 @@ class FetchStation(Diagram):
         # are sampled at `control_period` (zero-order holds), so the Python systems upstream
         # run at that rate rather than at every plant step.
         robot_state = plant.get_state_output_port(self.fetch)
-        gravity = builder.AddSystem(make_gravity_compensation(plant=make_control_plant()))
+        gravity = builder.AddSystem(FetchGravityCompensation(plant=make_control_plant()))
         desired = plant.get_desired_state_input_port(self.fetch)
         actuation = plant.get_actuation_input_port(self.fetch)
         hold_q = builder.AddNamedSystem("desired_state_hold", ZeroOrderHold(scenario.control_period, desired.size()))

@@ -28,7 +28,7 @@ def command_matrix() -> np.ndarray:
     return P
 
 
-def make_command_mux() -> Diagram:
+class FetchCommandMux(Diagram):
     """[q_d; v_d] in actuator order (JOINTS) from the base, head, arm and finger targets.
 
     .. pydrake_system::
@@ -47,14 +47,16 @@ def make_command_mux() -> Diagram:
     MatrixGain (C++, a function of the inputs only), evaluated at every control sample;
     the Python LeafSystem it replaces took 2.0 s of a 45 s episode under cProfile (issue 13 §5).
     """
-    builder = DiagramBuilder()
-    sizes = [len(joints) * (2 if with_velocity else 1) for _, joints, with_velocity in PARTS]
-    mux = builder.AddNamedSystem("parts", Multiplexer(sizes))
-    gain = builder.AddNamedSystem("to_actuator_order", MatrixGain(command_matrix()))
-    builder.Connect(mux.get_output_port(0), gain.get_input_port())
-    for k, (name, _, _) in enumerate(PARTS):
-        builder.ExportInput(mux.get_input_port(k), name)
-    builder.ExportOutput(gain.get_output_port(), "desired_state")
-    diagram = builder.Build()
-    diagram.set_name("command_mux")
-    return diagram
+
+    def __init__(self):
+        super().__init__()
+        builder = DiagramBuilder()
+        sizes = [len(joints) * (2 if with_velocity else 1) for _, joints, with_velocity in PARTS]
+        mux = builder.AddNamedSystem("parts", Multiplexer(sizes))
+        gain = builder.AddNamedSystem("to_actuator_order", MatrixGain(command_matrix()))
+        builder.Connect(mux.get_output_port(0), gain.get_input_port())
+        for k, (name, _, _) in enumerate(PARTS):
+            builder.ExportInput(mux.get_input_port(k), name)
+        builder.ExportOutput(gain.get_output_port(), "desired_state")
+        builder.BuildInto(self)
+        self.set_name("command_mux")

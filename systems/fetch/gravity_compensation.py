@@ -11,7 +11,7 @@ from pydrake.systems.primitives import MatrixGain
 from models.fetch.robot import make_control_plant
 
 
-def make_gravity_compensation(*, plant: MultibodyPlant | None = None) -> Diagram:
+class FetchGravityCompensation(Diagram):
     """Feed-forward actuation u = -Bᵀ τ_g(q) that cancels gravity on the robot's joints
     (added by the plant to its PD actuators' output).
 
@@ -25,17 +25,19 @@ def make_gravity_compensation(*, plant: MultibodyPlant | None = None) -> Diagram
 
     Drake's InverseDynamics in gravity-compensation mode on the control plant, then the
     transposed actuation matrix, both C++ (the Python LeafSystem it replaces took 1.2 s of
-    a 45 s episode under cProfile, issue 13 §5). The diagram keeps `plant` alive.
+    a 45 s episode under cProfile, issue 13 §5). Keeps `plant` alive.
     """
-    plant = plant or make_control_plant()
-    builder = DiagramBuilder()
-    gravity = builder.AddNamedSystem("inverse_dynamics", InverseDynamics(
-        plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation))
-    to_actuators = builder.AddNamedSystem("to_actuators", MatrixGain(plant.MakeActuationMatrix().T))
-    builder.Connect(gravity.GetOutputPort("generalized_force"), to_actuators.get_input_port())
-    builder.ExportInput(gravity.GetInputPort("estimated_state"), "robot_state")
-    builder.ExportOutput(to_actuators.get_output_port(), "actuation")
-    diagram = builder.Build()
-    diagram.set_name("gravity_compensation")
-    diagram._control_plant = plant  # InverseDynamics holds a raw pointer to it
-    return diagram
+
+    def __init__(self, *, plant: MultibodyPlant | None = None):
+        super().__init__()
+        plant = plant or make_control_plant()
+        builder = DiagramBuilder()
+        gravity = builder.AddNamedSystem("inverse_dynamics", InverseDynamics(
+            plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation))
+        to_actuators = builder.AddNamedSystem("to_actuators", MatrixGain(plant.MakeActuationMatrix().T))
+        builder.Connect(gravity.GetOutputPort("generalized_force"), to_actuators.get_input_port())
+        builder.ExportInput(gravity.GetInputPort("estimated_state"), "robot_state")
+        builder.ExportOutput(to_actuators.get_output_port(), "actuation")
+        builder.BuildInto(self)
+        self.set_name("gravity_compensation")
+        self._control_plant = plant  # InverseDynamics holds a raw pointer to it
