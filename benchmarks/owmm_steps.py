@@ -52,6 +52,7 @@ import json
 import os
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -117,15 +118,11 @@ def wrong_decisions(records: list[dict]) -> dict:
     """What the wrong decisions were: counts of unparsed replies, wrong actions (gold -> reply,
     and how many at an episode's first step), wrong frames and boxes with IoU < IOU_THRESHOLD."""
     wrong = [r for r in records if not r["correct"]]
-    actions: dict[str, int] = {}
-    for r in wrong:
-        if r["parse_error"] is None and not r["action_ok"]:
-            key = f"{r['gold_action']} -> {r['action']}"
-            actions[key] = actions.get(key, 0) + 1
+    wrong_action = [r for r in wrong if r["parse_error"] is None and not r["action_ok"]]
+    actions = Counter(f"{r['gold_action']} -> {r['action']}" for r in wrong_action)
     return {"n": len(wrong), "parse_failures": sum(r["parse_error"] is not None for r in wrong),
-            "wrong_action": actions,
-            "wrong_action_first_step": sum(r["parse_error"] is None and not r["action_ok"] and r.get("step") == 1
-                                           for r in wrong),
+            "wrong_action": dict(actions),
+            "wrong_action_first_step": sum(r.get("step") == 1 for r in wrong_action),
             "wrong_frame": sum(r["action_ok"] and r["gold_action"] == "search_scene_frame" for r in wrong),
             "box_below_threshold": sum(r["action_ok"] and r["gold_action"] in BOX_ACTIONS for r in wrong)}
 
