@@ -44,8 +44,9 @@ class FetchCommandMux(Diagram):
 
     `base_desired` is [x, y, yaw, vx, vy, vyaw]; the other parts are positions (their
     desired velocities are zero, so the PD's D term damps them). Drake's Multiplexer and
-    MatrixGain (C++, a function of the inputs only), evaluated at every control sample;
-    the Python LeafSystem it replaces took 2.0 s of a 45 s episode under cProfile (issue 13 §5).
+    MatrixGain (C++, a function of the inputs only), evaluated at every control sample. It
+    replaces a Python LeafSystem with the same ports and values; the episode speed-up
+    measured was negligible (paired CPU-time ratio 1.006, issue 13 §5).
     """
 
     def __init__(self):

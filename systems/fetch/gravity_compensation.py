@@ -24,8 +24,8 @@ class FetchGravityCompensation(Diagram):
         - actuation
 
     Drake's InverseDynamics in gravity-compensation mode on the control plant, then the
-    transposed actuation matrix, both C++ (the Python LeafSystem it replaces took 1.2 s of
-    a 45 s episode under cProfile, issue 13 §5). Keeps `plant` alive.
+    transposed actuation matrix, both C++; it replaces a Python LeafSystem with the same
+    ports and values (no measurable episode speed-up, issue 13 §5). Keeps `plant` alive.
     """
 
     def __init__(self, *, plant: MultibodyPlant | None = None):
