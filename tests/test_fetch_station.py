@@ -107,3 +107,64 @@ def test_only_the_render_world_renders_and_the_cameras_still_see_the_scene(stati
     yaw.set_angle(pc, yaw.get_angle(pc) + 1.5)
     turned = np.asarray(station.GetOutputPort("head_camera_color_image").Eval(context).data)[:, :, :3]
     assert np.abs(turned.astype(int) - rgb.astype(int)).mean() > 1.0
+
+
+def test_the_grasp_contact_is_soft_pads_on_a_rigid_target_that_stands_on_feet(station):
+    """The target is rigid-hydroelastic and the finger pads compliant, so the grasp patch is
+    soft-rigid (never two tetrahedral meshes intersected per step); it stands on four
+    point-contact feet just below its bottom (one point contact alone lets a flat bottom
+    rock); the other objects are point contact; the furniture is rigid-hydroelastic."""
+    from pydrake.geometry import Role, Sphere
+
+    plant, inspector = station.plant, station.scene_graph.model_inspector()
+
+    def kind(gid):
+        props = inspector.GetProperties(gid, Role.kProximity)
+        if not props.HasProperty("hydroelastic", "compliance_type"):
+            return "point"
+        return "compliant" if props.HasProperty("hydroelastic", "hydroelastic_modulus") else "rigid"
+
+    def kinds(body):
+        return {kind(g) for g in plant.GetCollisionGeometriesForBody(body)}
+
+    target = station.object_bodies[station.episode.target]
+    geometries = plant.GetCollisionGeometriesForBody(target)
+    main = [g for g in geometries if kind(g) == "rigid"]
+    feet = [g for g in geometries if kind(g) == "point"]
+    assert len(main) == 1 and len(feet) == 4 and len(geometries) == 5
+    assert all(isinstance(inspector.GetShape(g), Sphere) for g in feet)
+    placed = next(o for o in station.episode.objects if o.body == station.episode.target)
+    bottom = -placed.height / 2
+    for g in feet:
+        radius = inspector.GetShape(g).radius()
+        z = inspector.GetPoseInFrame(g).translation()[2]
+        assert bottom - 0.002 < z - radius < bottom  # each foot's bottom just below the object's
+    others = [b for name, b in station.object_bodies.items() if name != station.episode.target]
+    assert all(kinds(b) == {"point"} for b in others)
+    pads = {k for name in ("r_gripper_finger_link", "l_gripper_finger_link")
+            for k in kinds(plant.GetBodyByName(name, station.fetch))}
+    assert pads == {"compliant"}
+    assert all(kinds(b) == {"rigid"} for b in station.furniture_bodies.values())
+
+
+def test_the_target_rests_still_on_its_feet(station):
+    """With the robot holding still, the target standing on the table does not creep or
+    rock (on the one point contact of a rigid flat bottom, a resting cylinder moved at
+    ~3 cm/s)."""
+    import numpy as np
+    from pydrake.systems.analysis import Simulator
+
+    context = station.CreateDefaultContext()
+    plant = station.plant
+    pc = plant.GetMyContextFromRoot(context)
+    q = plant.GetPositions(pc, station.fetch)
+    station.GetInputPort("fetch_desired_state").FixValue(context, np.concatenate([q, np.zeros(len(q))]))
+    target = station.object_bodies[station.episode.target]
+    p0 = target.EvalPoseInWorld(pc).translation().copy()
+    simulator = Simulator(station, context)
+    speeds = []
+    for t in np.arange(0.1, 1.01, 0.1):
+        simulator.AdvanceTo(t)
+        speeds.append(np.linalg.norm(target.EvalSpatialVelocityInWorld(pc).translational()))
+    assert max(speeds[2:]) < 2e-3, speeds
+    assert np.linalg.norm(target.EvalPoseInWorld(pc).translation() - p0) < 2e-3

@@ -1,12 +1,12 @@
 """A generated Fetch home (scenarios/fetch/homes.py) as plant geometry: walls and furniture as
 welded boxes (one body per piece, so the label image tells them apart), objects as free
-bodies with compliant-hydroelastic primitives, and their initial poses.
+bodies (the target rigid-hydroelastic against the compliant finger pads, the others point
+contact), and their initial poses.
 """
 
 
 import numpy as np
 from pydrake.geometry import (
-    AddCompliantHydroelasticProperties,
     AddContactMaterial,
     AddRigidHydroelasticProperties,
     Box,
@@ -110,13 +110,45 @@ def object_shape(o: PlacedObject):
 
 
 
+# Feet of a flat-bottomed target: sphere radius [m] (at most a quarter of the footprint's
+# half-size) and how far their bottoms reach below the object's [m].
+FOOT_RADIUS = 0.005
+FOOT_DROP = 0.001
+
+
+def feet(o: PlacedObject) -> tuple[float, list[np.ndarray]]:
+    """(radius, centres in the body frame) of the point-contact feet of a flat-bottomed
+    object: four spheres inside its footprint (a cylinder's rim at 45 deg, a box's
+    corners), their bottoms FOOT_DROP below its bottom. A sphere needs none (no feet)."""
+    if o.shape == "sphere":
+        return FOOT_RADIUS, []
+    if o.shape == "cylinder":
+        r, h = o.size[0], o.size[1]
+        radius = min(FOOT_RADIUS, r / 4)
+        a = (r - radius) / np.sqrt(2)
+        xy = [(sx * a, sy * a) for sx in (-1, 1) for sy in (-1, 1)]
+    else:
+        hx, hy, h = o.size[0] / 2, o.size[1] / 2, o.size[2]
+        radius = min(FOOT_RADIUS, hx / 4, hy / 4)
+        xy = [(sx * (hx - radius), sy * (hy - radius)) for sx in (-1, 1) for sy in (-1, 1)]
+    z = -h / 2 + radius - FOOT_DROP
+    return radius, [np.array([x, y, z]) for x, y in xy]
+
+
 def add_objects(plant, objects, *, hydroelastic: set[str] = frozenset(), collision: bool = True) -> dict[str, object]:
     """Free bodies for the pickable objects; returns {body name: body} (without `collision`,
     only their visual geometry).
 
-    Objects named in `hydroelastic` get compliant-hydroelastic contact (the task's target:
-    a contact patch against the fingers); the others use point contact, which costs about
-    a fifth as much per resting object."""
+    Objects named in `hydroelastic` (the task's target) get rigid-hydroelastic contact: a
+    contact patch against the fingers' compliant pads. Against the rigid furniture that
+    falls back to point contact, one point, on which a flat-bottomed object rocks (a
+    cylinder at rest crept at ~3 cm/s), so such a target also stands on four small
+    point-contact feet (`feet`, collision only, 1 mm below its bottom). The others use point
+    contact, which costs about a fifth as much per resting object. Before issue 13 §5 the
+    target was compliant: pads and target were two tetrahedral meshes intersected at every
+    step while held, and the target's patch on the furniture was computed at every step
+    at rest; the rigid target made the expert's episodes 1.37x faster in CPU time (median
+    paired ratio over six test seeds)."""
     instance = plant.AddModelInstance("objects")
     bodies = {}
     for o in objects:
@@ -131,9 +163,15 @@ def add_objects(plant, objects, *, hydroelastic: set[str] = frozenset(), collisi
         props = ProximityProperties()
         AddContactMaterial(dissipation=5.0, friction=OBJECT_FRICTION, properties=props)
         if o.body in hydroelastic:
-            AddCompliantHydroelasticProperties(resolution_hint=0.02, hydroelastic_modulus=2e6, properties=props)
+            AddRigidHydroelasticProperties(resolution_hint=0.02, properties=props)
         if collision:
             plant.RegisterCollisionGeometry(body, RigidTransform(), shape, o.body, props)
+            if o.body in hydroelastic:
+                foot = ProximityProperties()
+                AddContactMaterial(dissipation=5.0, friction=OBJECT_FRICTION, properties=foot)
+                radius, centres = feet(o)
+                for k, p_BF in enumerate(centres):
+                    plant.RegisterCollisionGeometry(body, RigidTransform(p_BF), Sphere(radius), f"{o.body}_foot_{k}", foot)
         plant.RegisterVisualGeometry(body, RigidTransform(), shape, o.body, [*o.rgb, 1])
         bodies[o.body] = body
     return bodies

@@ -108,7 +108,10 @@ def default_head_camera() -> CameraConfig:
 
 
 def default_plant_config() -> MultibodyPlantConfig:
-    """Discrete plant (SAP) at 5 ms with hydroelastic contact and point-contact fallback."""
+    """Discrete plant (SAP) at 5 ms with hydroelastic contact and point-contact fallback.
+
+    (10 ms with the rigid target on feet: 46/52 strict, small objects tip over when
+    released; the seeds that failed at 10 ms with the compliant target pass.)"""
     return MultibodyPlantConfig(time_step=0.005, discrete_contact_approximation="sap",
                                 contact_model="hydroelastic_with_fallback")
 
