@@ -4,7 +4,7 @@ station.py), the skills, and the decision layer, wired by port name.
     station ─► head RGB-D + fetch_state + world_state
       scene_frames (ConstantValueSource: the 8 frozen pose-graph frames) ─► OwmmAgent, ActionDispatcher
       OwmmAgent (policy) ─► action ─► ActionDispatcher ─► nav_command ─► FetchNavigation (base, head)
-                                                      └─► arm_command ─► FetchArm (+ diff IK integrator)
+                                                      └─► arm_command ─► FetchArm (+ FetchToolIk)
       FetchNavigation + FetchArm ─► command_mux ─► station fetch_desired_state
       ActionDispatcher status (outcome text, history) ─► OwmmAgent;  EpisodeMonitor watches it all.
 
@@ -21,10 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.multibody.inverse_kinematics import (
-    DifferentialInverseKinematicsIntegrator,
-    DifferentialInverseKinematicsParameters,
-)
+from pydrake.multibody.inverse_kinematics import DifferentialInverseKinematicsParameters
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
@@ -38,6 +35,7 @@ from skills.fetch.pose_graph import PoseGraph, render_pose_graph, sample_frame_s
 from systems.fetch.arm import FetchArm
 from systems.fetch.command_mux import FetchCommandMux
 from systems.fetch.navigation import FetchNavigation
+from systems.fetch.tool_ik import FetchToolIk
 
 # Joint speed limit of the arm joints in differential IK [rad/s], tool speed limits [m/s, rad/s].
 DIFF_IK_JOINT_SPEED = 1.5
@@ -78,8 +76,9 @@ def overview_camera(bounds) -> tuple[np.ndarray, np.ndarray]:
 
 
 def make_diff_ik(control_plant, kinematics: FetchKinematics, period: float):
-    """Drake's single-frame DifferentialInverseKinematicsIntegrator for the tool frame; only
-    the arm joints may move (torso, base, head and fingers have zero velocity limits)."""
+    """Differential IK of the tool frame (FetchToolIk: the step of Drake's
+    DifferentialInverseKinematicsIntegrator, solved only while the arm uses it); only the
+    arm joints may move (torso, base, head and fingers have zero velocity limits)."""
     cp = control_plant
     n = cp.num_positions()
     params = DifferentialInverseKinematicsParameters(n, cp.num_velocities())
@@ -93,8 +92,7 @@ def make_diff_ik(control_plant, kinematics: FetchKinematics, period: float):
     params.set_joint_position_limits((cp.GetPositionLowerLimits(), cp.GetPositionUpperLimits()))
     params.set_end_effector_translational_velocity_limits([-DIFF_IK_TOOL_SPEED] * 3, [DIFF_IK_TOOL_SPEED] * 3)
     params.set_end_effector_angular_speed_limit(DIFF_IK_TOOL_ANGULAR_SPEED)
-    return DifferentialInverseKinematicsIntegrator(
-        cp, cp.world_frame(), cp.GetFrameByName(TOOL_FRAME), period, params)
+    return FetchToolIk(plant=cp, frame_E=cp.GetFrameByName(TOOL_FRAME), period=period, params=params)
 
 
 def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=None, meshcat=None,
@@ -137,9 +135,8 @@ def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=No
     mux = builder.AddSystem(FetchCommandMux())
     builder.Connect(fetch_state, navigation.get_robot_state_input_port())
     builder.Connect(fetch_state, arm.get_robot_state_input_port())
-    # (Drake's integrator has no port accessors in pydrake: its ports by name.)
     builder.Connect(fetch_state, diff_ik.GetInputPort("robot_state"))
-    builder.Connect(arm.get_X_WE_desired_output_port(), diff_ik.GetInputPort("X_AE_desired"))
+    builder.Connect(arm.get_X_WE_desired_output_port(), diff_ik.GetInputPort("X_WE_desired"))
     builder.Connect(arm.get_use_robot_state_output_port(), diff_ik.GetInputPort("use_robot_state"))
     builder.Connect(diff_ik.GetOutputPort("joint_positions"), arm.get_ik_positions_input_port())
     builder.Connect(navigation.get_base_desired_output_port(), mux.GetInputPort("base_desired"))

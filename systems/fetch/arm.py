@@ -2,8 +2,8 @@
 
 When a new ArmCommand arrives it plans the phases (skills/fetch/arm.py: solve_arm_command,
 the IK search over yaws and pre-pose heights, then plan_pick / plan_place) and then, phase by phase, moves the torso + arm in joint space
-between postures or the tool in straight Cartesian lines through Drake's
-DifferentialInverseKinematicsIntegrator (approach, descend, lift), and commands the fingers.
+between postures or the tool in straight Cartesian lines through
+differential IK (systems/fetch/tool_ik.py: approach, descend, lift), and commands the fingers.
 
 The top-down tool turns to the commanded grasp yaw (perception: across a box's short side),
 taking the equivalent yaw (mod pi) nearest the base's. The pre-grasp / pre-place pose and the
