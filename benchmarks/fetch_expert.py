@@ -110,4 +110,7 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    from common.paths import check_checkout
+
+    check_checkout(__file__)
     sys.exit(main())

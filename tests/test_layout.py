@@ -94,3 +94,27 @@ def test_nothing_edits_sys_path():
     offenders += [str(p.relative_to(REPO)) for p in (REPO / "tests").glob("*.py")
                   if p.name != "test_layout.py" and "sys.path.insert" in p.read_text(encoding="utf-8")]
     assert not offenders, offenders
+
+
+def test_every_benchmark_refuses_to_run_another_checkouts_code():
+    """Each benchmark script checks, before it runs, that the code it imports is its own
+    checkout's (from a git worktree, `python benchmarks/X.py` would otherwise measure the
+    editable install's checkout)."""
+    scripts = [p for p in sorted((REPO / "benchmarks").glob("*.py")) if p.name != "__init__.py"]
+    missing = [p.name for p in scripts if "check_checkout(__file__)" not in p.read_text(encoding="utf-8")]
+    assert scripts and not missing, missing
+
+
+def test_check_checkout_exits_with_one_line_naming_both_checkouts(tmp_path, capsys):
+    from common.paths import check_checkout
+
+    check_checkout(str(REPO / "benchmarks" / "fetch_expert.py"))  # its own checkout: nothing
+    other = tmp_path / "worktree"
+    (other / "common").mkdir(parents=True)
+    (other / "common" / "paths.py").write_text("")
+    (other / "benchmarks").mkdir()
+    with pytest.raises(SystemExit) as e:
+        check_checkout(str(other / "benchmarks" / "fetch_expert.py"))
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(other) in err and str(REPO) in err and "PYTHONPATH" in err
