@@ -19,8 +19,11 @@ step) update no render poses; the render chain is evaluated only when an image i
 Physics: MultibodyPlant from the scenario's MultibodyPlantConfig (discrete SAP,
 hydroelastic contact with point-contact fallback). The base is dynamic, on PD actuators of
 its x / y / yaw joints (not kinematic). Furniture and walls are welded boxes (one body per
-piece, so the label image tells them apart); objects are free bodies with
-compliant-hydroelastic primitives; grasps are contact grasps (see systems/fetch/arm.py).
+piece, so the label image tells them apart); objects are free bodies: the task's target
+rigid-hydroelastic (a patch against the compliant finger pads) standing on four point-contact
+feet, the others point contact (diagrams/fetch/world.py: add_objects); grasps are contact
+grasps (see systems/fetch/arm.py). The step is 1/150 s (scenarios/fetch/schema.py:
+default_plant_config says why).
 Self-collisions of the robot are filtered.
 
 (No `from __future__ import annotations` here: pydrake's yaml_load_typed needs the

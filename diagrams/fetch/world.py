@@ -147,8 +147,8 @@ def add_objects(plant, objects, *, hydroelastic: set[str] = frozenset(), collisi
     contact, which costs about a fifth as much per resting object. Before issue 13 §5 the
     target was compliant: pads and target were two tetrahedral meshes intersected at every
     step while held, and the target's patch on the furniture was computed at every step
-    at rest; the rigid target made the expert's episodes 1.37x faster in CPU time (median
-    paired ratio over six test seeds)."""
+    at rest; the rigid target made the expert's episodes 1.29-1.37x faster in CPU time at
+    5 ms (median paired ratio over six test seeds, two rounds; README, Fetch speed)."""
     instance = plant.AddModelInstance("objects")
     bodies = {}
     for o in objects:

@@ -7,7 +7,7 @@ agent: embedded       # the network trained here (models/fetch/owmm_embedded.saf
 max_steps: 20         # decision budget
 max_sim_time: 400.0   # [s]
 plant:
-  time_step: 0.005    # SAP discrete step [s]
+  time_step: 0.006666666666666667   # SAP discrete step [s]: 1/150 s (README: Fetch speed)
 camera:
   width: 640
   height: 480

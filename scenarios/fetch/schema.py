@@ -108,11 +108,14 @@ def default_head_camera() -> CameraConfig:
 
 
 def default_plant_config() -> MultibodyPlantConfig:
-    """Discrete plant (SAP) at 5 ms with hydroelastic contact and point-contact fallback.
+    """Discrete plant (SAP) at 1/150 s (6.7 ms) with hydroelastic contact and point-contact
+    fallback.
 
-    (10 ms with the rigid target on feet: 46/52 strict, small objects tip over when
-    released; the seeds that failed at 10 ms with the compliant target pass.)"""
-    return MultibodyPlantConfig(time_step=0.005, discrete_contact_approximation="sap",
+    The largest step tried that keeps the expert's grasps: at 10 ms held objects turn in
+    the grasp and small ones tip over when released (46/52 strict with the rigid target;
+    sap_near_rigid_threshold 0.1 at 10 ms: 32/40), at 5 ms it is about 1.15x slower
+    (issue 13 §5, README)."""
+    return MultibodyPlantConfig(time_step=1 / 150, discrete_contact_approximation="sap",
                                 contact_model="hydroelastic_with_fallback")
 
 
