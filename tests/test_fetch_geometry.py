@@ -218,3 +218,24 @@ def test_the_swing_region_reaches_a_headboard_end_but_leaves_the_robots_own_arm_
                                width=640, height=480)
     assert obstacle_height(K, X, depth, (x, y, TABLE_TOP), core=0.05, robot_xy=robot_xy) is None
     assert obstacle_height(K, X, depth, (x, y, TABLE_TOP), core=0.05) is not None
+
+
+@pytest.mark.xfail(strict=True, reason="known bug (seed 900045, session 9 note): with no table pixel in the "
+                   "box, estimate_grasp takes a level of the object's side for the surface and grasps at "
+                   "surface + min_clearance, near the top; fix by estimating the surface from a margin "
+                   "around the box, then drop this mark")
+def test_a_box_that_cuts_off_the_objects_bottom_still_finds_the_table_as_the_surface():
+    """An agent's box can be tighter than the object (seed 900045: a 18.4 cm carton whose box
+    stops above its bottom, so the box holds no table pixel). The surface is still the table
+    and the grasp `grasp_depth` below the top."""
+    size, yaw, (x, y) = (0.069, 0.069, 0.184), 0.74, (0.85, 0.02)
+    K, X, depth = render_scene([(Box(*size), RigidTransform(RollPitchYaw(0, 0, yaw), [x, y, TABLE_TOP + size[2] / 2]))],
+                               width=640, height=480)
+    corners = [project(K, X, (x + dx, y + dy, TABLE_TOP + dz)) for dx in (-0.049, 0.049) for dy in (-0.049, 0.049)
+               for dz in (0.3 * size[2], size[2])]
+    us, vs = [c[0] for c in corners], [c[1] for c in corners]
+    box = pixels_to_box(int(min(us)), int(min(vs)), int(max(us)) + 1, int(max(vs)) + 1, K.width, K.height)
+    g = estimate_grasp(K, X, depth, box, base_yaw=0.0)
+    assert g is not None and g.top_shape == "rectangle"
+    assert abs(g.surface_z - TABLE_TOP) < 0.01
+    assert abs(g.p_WG[2] - (g.top_z - 0.035)) < 0.005
