@@ -48,9 +48,8 @@ def table(rows: list[dict]) -> str:
         f"| real-time factor (simulated / wall time) | {sim / wall:.2f} |" if wall > 0 else "| real-time factor | n/a |",
         f"| real-time factor (simulated / CPU time, load independent) | {sim / cpu:.2f} |" if cpu > 0 else "| real-time factor (CPU) | n/a |",
     ]
-    per_episode = [(r["timing"].get("real_time_factor"), r["timing"].get("real_time_factor_cpu")) for r in rows]
-    wall_rtf = [w for w, _ in per_episode if w]
-    cpu_rtf = [c for _, c in per_episode if c]
+    wall_rtf = [f for r in rows if (f := r["timing"].get("real_time_factor"))]
+    cpu_rtf = [f for r in rows if (f := r["timing"].get("real_time_factor_cpu"))]
     if wall_rtf and cpu_rtf:
         lines.append(f"| real-time factor per episode, median (wall / CPU time) | {statistics.median(wall_rtf):.2f} / "
                      f"{statistics.median(cpu_rtf):.2f} |")

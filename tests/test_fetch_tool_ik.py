@@ -38,7 +38,7 @@ def test_tool_ik_takes_the_step_of_drakes_integrator(control_plant, kin):
     X_WE = _target(kin, x)
     ours = make_diff_ik(control_plant, kin, PERIOD)
     assert isinstance(ours, FetchToolIk)
-    params = ours._params
+    params = ours.parameters
     drake = DifferentialInverseKinematicsIntegrator(control_plant, control_plant.world_frame(),
                                                     control_plant.GetFrameByName(TOOL_FRAME), PERIOD, params)
     sim_ours, ctx_ours = _fixed(ours, x, X_WE, False)
@@ -83,6 +83,6 @@ def test_tool_ik_follows_the_measured_positions_while_the_arm_does_not_use_it(co
 
 
 def test_tool_ik_rejects_parameters_for_another_period(control_plant, kin):
-    params = make_diff_ik(control_plant, kin, PERIOD)._params
+    params = make_diff_ik(control_plant, kin, PERIOD).parameters
     with pytest.raises(ValueError, match="time step"):
         FetchToolIk(plant=control_plant, frame_E=control_plant.GetFrameByName(TOOL_FRAME), period=0.01, params=params)

@@ -74,6 +74,11 @@ class FetchToolIk(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
 
+    @property
+    def parameters(self) -> DifferentialInverseKinematicsParameters:
+        """The differential-IK parameters each step solves with."""
+        return self._params
+
     def _measured(self, context) -> np.ndarray:
         return np.asarray(self._robot_state.Eval(context))[:self._n]
 
