@@ -8,7 +8,8 @@ Protocol (tests/data/README.md): whole phrasing styles are held out. The databas
 are written in rag.schema.ALIAS_STYLES; the abstention thresholds are fitted on
 rag.abstention.CALIBRATION_STYLES only (tests/data/retrieval_phrasings_calib.jsonl); the
 test styles rag.abstention.TEST_STYLES (tests/data/retrieval_phrasings_test.jsonl) were
-seen by neither.
+seen by neither; nor were rag.abstention.TEST2_STYLES (tests/data/retrieval_phrasings_test2.jsonl),
+a second set written after the first had been evaluated once.
 
 1. Per held-out style, two-stage and one-stage (ablation): top-1 accuracy (both ids, no
    abstention), then with the calibrated abstention the share of in-scope queries answered
@@ -38,10 +39,11 @@ import time
 import numpy as np
 
 from common.jsonio import write_json
-from rag.abstention import CALIBRATION_STYLES, MODES, TEST_STYLES
+from rag.abstention import CALIBRATION_STYLES, MODES, TEST2_STYLES, TEST_STYLES
 from rag.calibration import (
     CALIBRATION_SPLIT,
     LEGACY_SPLIT,
+    TEST2_SPLIT,
     TEST_SPLIT,
     load_paraphrases,
 )
@@ -138,7 +140,7 @@ def style_table(res: dict, styles, title: str) -> str:
     return "\n".join(out)
 
 
-def goals_line(res: dict) -> str:
+def goals_line(res: dict, title: str = "all held-out styles") -> str:
     a = res["two_stage"]["all"]
     checks = [("top-1", a["top1"], ">=", GOALS["top1"]),
               ("abstained in-scope", a["abstained_in_scope"], "<=", GOALS["abstained_in_scope"]),
@@ -148,13 +150,14 @@ def goals_line(res: dict) -> str:
     for name, value, op, goal in checks:
         ok = value is not None and (value >= goal if op == ">=" else value <= goal)
         parts.append(f"{name} {pct(value)} (goal {op} {pct(goal)}: {'met' if ok else 'MISSED'})")
-    return "Goals, two-stage, all held-out styles: " + "; ".join(parts) + "."
+    return f"Goals, two-stage, {title}: " + "; ".join(parts) + "."
 
 
 def protocol() -> str:
     return ("Protocol: whole phrasing styles are held out. Database aliases: " + ", ".join(ALIAS_STYLES)
             + f". Thresholds fitted on: {', '.join(CALIBRATION_STYLES)} ({CALIBRATION_SPLIT.name}). "
-            f"Tested on: {', '.join(TEST_STYLES)} ({TEST_SPLIT.name}), seen by neither.")
+            f"Tested on: {', '.join(TEST_STYLES)} ({TEST_SPLIT.name}), seen by neither; and on a second set, "
+            f"{', '.join(TEST2_STYLES)} ({TEST2_SPLIT.name}), written after the first had been evaluated once.")
 
 
 # ------------------------------------------------------------------ 2. latency
@@ -312,6 +315,8 @@ def main(argv=None) -> int:
     report = {"load_average_at_start": list(os.getloadavg()), "protocol": protocol()}
     tables = [protocol()]
     suites = (("held_out", TEST_SPLIT, TEST_STYLES, "Held-out styles (never seen by the databases or the calibration)"),
+              ("held_out_2", TEST2_SPLIT, TEST2_STYLES,
+               "Second held-out set (written after the first was evaluated; seen by neither)"),
               ("calibration", CALIBRATION_SPLIT, CALIBRATION_STYLES, "Calibration styles (thresholds fitted here)"),
               ("legacy", LEGACY_SPLIT, None, "Issue 4's generator paraphrases (styles not held out; for comparison)"))
     for key, path, styles, title in suites:
@@ -323,6 +328,8 @@ def main(argv=None) -> int:
         if key == "held_out":
             tables.append(goals_line(res))
             report["latency"] = latency(retriever, rows)
+        if key == "held_out_2":
+            tables.append(goals_line(res, "second held-out set"))
     tables.insert(3, latency_table(report["latency"]))
     if not args.skip_scale:
         report["scale"] = scale(args.scale_n)
@@ -333,12 +340,12 @@ def main(argv=None) -> int:
                   f"{report['load_average_at_start'][0]:.2f} at start, {report['load_average_at_end'][0]:.2f} at end "
                   f"(p99 values include interference from other processes).")
     print("\n\n".join(tables))
-    for mode in MODES:
-        r = report["held_out"][mode]["all"]
-        print(f"\nHeld-out styles, {mode}: accepted but wrong ({len(r['wrong_examples'])}):")
+    for key, mode in ((k, m) for k in ("held_out", "held_out_2") for m in MODES):
+        r = report[key][mode]["all"]
+        print(f"\n{key}, {mode}: accepted but wrong ({len(r['wrong_examples'])}):")
         for ex in r["wrong_examples"]:
             print(f"  [{ex['style']}] {ex['text']!r}: expected {ex['expected']}, got {ex['got']}")
-        print(f"Held-out styles, {mode}: abstained in-scope ({len(r['abstained_examples'])}):")
+        print(f"{key}, {mode}: abstained in-scope ({len(r['abstained_examples'])}):")
         for ex in r["abstained_examples"]:
             print(f"  [{ex['style']}] {ex['text']!r}: {ex['reason']}")
     if args.out:

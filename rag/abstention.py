@@ -23,8 +23,13 @@ MODES = ("two_stage", "one_stage")
 # TEST_STYLES, which neither the databases nor the calibration ever saw.
 CALIBRATION_STYLES = ("instruction", "question")
 TEST_STYLES = ("descriptive", "free", "engineer")
-assert not (set(ALIAS_STYLES) & set(CALIBRATION_STYLES) or set(ALIAS_STYLES) & set(TEST_STYLES)
-            or set(CALIBRATION_STYLES) & set(TEST_STYLES)), "phrasing styles must be disjoint"
+# A second held-out set, written after TEST_STYLES had been evaluated once and before any
+# scorer was tried against them (tests/data/README.md): transcribed speech and requests that
+# state the wanted end state instead of the action.
+TEST2_STYLES = ("spoken", "goal")
+_STYLE_SETS = (tuple(ALIAS_STYLES), CALIBRATION_STYLES, TEST_STYLES, TEST2_STYLES)
+assert all(not set(a) & set(b) for i, a in enumerate(_STYLE_SETS) for b in _STYLE_SETS[i + 1:]), \
+    "phrasing styles must be disjoint"
 CALIBRATION_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_phrasings_calib.jsonl"
 
 

@@ -52,6 +52,8 @@ log = logging.getLogger(__name__)
 
 # The held-out phrasings (rag.abstention.TEST_STYLES): benchmarks/retrieval.py only.
 TEST_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_phrasings_test.jsonl"
+# The second held-out set (rag.abstention.TEST2_STYLES): benchmarks/retrieval.py only.
+TEST2_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_phrasings_test2.jsonl"
 # Issue 4's paraphrases (one generator, styles not held out): a regression table only.
 LEGACY_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_paraphrases_test.jsonl"
 THRESHOLDS_MODULE = Path(__file__).resolve().parent / "thresholds.py"

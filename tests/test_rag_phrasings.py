@@ -15,10 +15,11 @@ from rag.abstention import (
     CALIBRATION_SPLIT,
     CALIBRATION_STYLES,
     NO_ABSTENTION,
+    TEST2_STYLES,
     TEST_STYLES,
     Thresholds,
 )
-from rag.calibration import TEST_SPLIT, load_paraphrases
+from rag.calibration import TEST2_SPLIT, TEST_SPLIT, load_paraphrases
 from rag.retrieval import TOP_K, Retriever, default_retriever
 from rag.schema import (
     ALIAS_STYLES,
@@ -55,16 +56,16 @@ def test_alias_calibration_and_test_styles_are_disjoint_and_each_file_holds_only
     assert not set(ALIAS_STYLES) & set(CALIBRATION_STYLES)
     assert not set(ALIAS_STYLES) & set(TEST_STYLES)
     assert not set(CALIBRATION_STYLES) & set(TEST_STYLES)
-    calib = load_paraphrases(CALIBRATION_SPLIT, styles=CALIBRATION_STYLES)
-    test = load_paraphrases(TEST_SPLIT, styles=TEST_STYLES)
-    assert {r.style for r in calib} == set(CALIBRATION_STYLES) and {r.style for r in test} == set(TEST_STYLES)
+    assert not set(TEST2_STYLES) & (set(ALIAS_STYLES) | set(CALIBRATION_STYLES) | set(TEST_STYLES))
+    for path, styles in ((CALIBRATION_SPLIT, CALIBRATION_STYLES), (TEST_SPLIT, TEST_STYLES), (TEST2_SPLIT, TEST2_STYLES)):
+        assert {r.style for r in load_paraphrases(path, styles=styles)} == set(styles), path.name
 
 
 def test_phrasing_sets_are_large_enough_valid_and_disjoint_from_each_other_and_the_databases():
     imp, grip = load_impedance(), load_gripper()
     database = {_norm(t) for db in (imp, grip) for e in db.entries for _, t in _phrasings(e)}
-    calib, test = load_paraphrases(CALIBRATION_SPLIT), load_paraphrases(TEST_SPLIT)
-    for rows in (calib, test):
+    calib, test, test2 = (load_paraphrases(p) for p in (CALIBRATION_SPLIT, TEST_SPLIT, TEST2_SPLIT))
+    for rows in (calib, test, test2):
         per_style = Counter(r.style for r in rows if r.impedance_id is not None)
         assert min(per_style.values()) >= 25, per_style
         for style in per_style:
@@ -75,7 +76,8 @@ def test_phrasing_sets_are_large_enough_valid_and_disjoint_from_each_other_and_t
             assert (r.impedance_id is None) == (r.gripper_id is None) == (r.kind != "in_scope")
             assert r.impedance_id is None or (r.impedance_id in imp.ids() and r.gripper_id in grip.ids())
             assert _norm(r.text) not in database, r.text
-    assert not {_norm(r.text) for r in calib} & {_norm(r.text) for r in test}
+    texts = [{_norm(r.text) for r in rows} for rows in (calib, test, test2)]
+    assert not texts[0] & texts[1] and not texts[0] & texts[2] and not texts[1] & texts[2]
     assert set(ISSUE_QUOTES) <= {r.text for r in test if r.style == "free"}
 
 
