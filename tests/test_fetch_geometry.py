@@ -220,10 +220,6 @@ def test_the_swing_region_reaches_a_headboard_end_but_leaves_the_robots_own_arm_
     assert obstacle_height(K, X, depth, (x, y, TABLE_TOP), core=0.05) is not None
 
 
-@pytest.mark.xfail(strict=True, reason="known bug (seed 900045, session 9 note): with no table pixel in the "
-                   "box, estimate_grasp takes a level of the object's side for the surface and grasps at "
-                   "surface + min_clearance, near the top; fix by estimating the surface from a margin "
-                   "around the box, then drop this mark")
 def test_a_box_that_cuts_off_the_objects_bottom_still_finds_the_table_as_the_surface():
     """An agent's box can be tighter than the object (seed 900045: a 18.4 cm carton whose box
     stops above its bottom, so the box holds no table pixel). The surface is still the table

@@ -243,7 +243,7 @@ def obstacle_height(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, p_W, *, 
 def estimate_grasp(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, box, *,
                    neighbourhood: float = 0.15, grasp_depth: float = 0.035,
                    min_clearance: float = 0.025, base_yaw: float | None = None, robot_xy=None,
-                   rectangle_fill: float = 0.9, square_ratio: float = 1.15,
+                   rectangle_fill: float = 0.85, square_ratio: float = 1.15,
                    max_width: float = 0.085, yaw_clearance: float = 0.03) -> GraspEstimate | None:
     """Box + depth -> a top-down grasp (point, yaw, obstacle height).
 
@@ -274,7 +274,13 @@ def estimate_grasp(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, box, *,
         return None
     z = near[:, 2]
     top = float(np.percentile(z, 99))
-    surface = _surface_height(z, top)
+    # The surface from the box and a margin of half its size around it: an agent's box can
+    # stop above the object's bottom and hold no surface pixel (seed 900045).
+    mu, mv = (u2 - u1) // 2, (v2 - v1) // 2
+    wide = backproject_image(K, X_WC, depth, max(0, u1 - mu), max(0, v1 - mv), min(K.width, u2 + mu),
+                             min(K.height, v2 + mv))
+    wide = wide[np.linalg.norm(wide[:, :2] - centre[:2], axis=1) < neighbourhood]
+    surface = _surface_height(wide[:, 2] if len(wide) >= 5 else z, top)
     if top - surface < 0.02:
         return None  # nothing stands out of the surface here
     top_pts = near[z > top - 0.015]
