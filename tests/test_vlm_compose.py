@@ -95,3 +95,28 @@ def test_held_out_variants_lie_outside_the_training_ranges():
             assert size < min(np.cbrt(np.prod(x.scale)) for x in train) or \
                 size > max(np.cbrt(np.prod(x.scale)) for x in train) or \
                 not (min(x.shade for x in train) <= t.shade <= max(x.shade for x in train))
+
+
+def test_hard_cases_stays_inside_the_training_variants_and_is_seeded(composer):
+    from vlm.g1 import variants as V
+    from vlm.g1.compose import HARD_CASES, RECIPES, mix_part
+
+    assert RECIPES["hard_cases"] is HARD_CASES
+    for k in range(15):
+        assert set(V.extremes(k, V.TRAIN)) <= set(V.TRAIN) and len(V.extremes(k, V.TRAIN)) >= 2
+    for name, _, part in HARD_CASES.mix:  # the held-out variants stay held out
+        assert set(part.variants) <= set(V.TRAIN), name
+    seeds = range(1_100_000, 1_100_400)
+    parts = [mix_part(s, HARD_CASES)[0] for s in seeds]
+    assert parts == [mix_part(s, HARD_CASES)[0] for s in seeds]
+    assert {n for n, _, _ in HARD_CASES.mix} == set(parts)
+    # one of two required objects: a negative of a two-object scene with exactly one of them
+    s = next(s for s, p in zip(seeds, parts) if p == "one_of_two")
+    a = composer.sample(s, HARD_CASES)
+    assert a.extra["part"] == "one_of_two" and a.extra["leaf"] == composer.tree.unknown
+    req = composer.roles[a.extra["context_of"]][0]
+    assert len(req) == 2 and sum(it.kind in req for it in a.items) == 1
+    s = next(s for s, p in zip(seeds, parts) if p == "extreme_variants")
+    b = composer.sample(s, HARD_CASES)
+    assert b.extra["visible"] == composer.sample(s, HARD_CASES).extra["visible"]
+    assert all(it.variant in V.TRAIN for it in b.items)

@@ -3,7 +3,9 @@
     dataset [g1] --n N --seed S --out DIR rendered images + ground-truth answers (vlm/g1/dataset.py);
                                           the handler is `cmd_dataset` here, the command is
                                           registered by diagrams/datasets.py (with `dataset fetch`)
-    train --data DIR [DIR ...] --val DIR  trains the embedded model (vlm/train.py)
+    train --data DIR [DIR ...] --val DIR [--init WEIGHTS] [--lr LR]
+                                          trains the embedded model (vlm/train.py); --init
+                                          fine-tunes existing weights (default LR then lower)
     perceive IMAGE [IMAGE ...] [--vlm embedded|hf:DIR] [--trust-remote-code]
         one JSON line per image, in order:
         {"image", "label", "trace", "confidence", "impedance": {"id", ...},
@@ -43,7 +45,10 @@ def register(subparsers) -> None:
     p.add_argument("--val", nargs="+", required=True, metavar="DIR", help="held-out dataset directories")
     p.add_argument("--epochs", type=int, default=14)
     p.add_argument("--batch", type=int, default=64)
-    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--lr", type=float, default=None,
+                   help="peak learning rate of the one-cycle schedule (default 2e-3; 3e-4 with --init)")
+    p.add_argument("--init", metavar="WEIGHTS",
+                   help="fine-tune: start from these weights (a g1_embedded safetensors file) instead of random")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2, help="torch threads (at most 2 on this machine)")
     p.add_argument("--out", metavar="FILE", help="weights file (default models/vlm/g1_embedded.safetensors)")
@@ -91,12 +96,18 @@ def check_training_args(args) -> None:
 
 def cmd_train(args) -> int:
     from vlm.embedded import WEIGHTS
-    from vlm.train import CARD, train
+    from vlm.train import CARD, FINE_TUNE_LR, LR, train
 
+    if args.lr is None:
+        args.lr = FINE_TUNE_LR if args.init else LR
     check_training_args(args)
+    init = Path(args.init) if args.init else None
+    out = Path(args.out) if args.out else WEIGHTS
+    if init is not None and out.resolve() == init.resolve():
+        raise UserError(f"--out {out} is the --init file: write the fine-tuned weights elsewhere first")
     meta = train(data=[Path(d) for d in args.data], val=[Path(d) for d in args.val], epochs=args.epochs,
                  batch=args.batch, lr=args.lr, seed=args.seed, threads=min(2, args.threads),
-                 out=Path(args.out) if args.out else WEIGHTS, card=Path(args.card) if args.card else CARD)
+                 out=out, card=Path(args.card) if args.card else CARD, init=init)
     v = meta["val"]
 
     def pct(m):
@@ -104,7 +115,8 @@ def cmd_train(args) -> int:
 
     print(f"trained in {meta['train_seconds'] / 60:.1f} min; held-out tree accuracy {pct(v['all'])} "
           f"(task clean {pct(v['task_clean'])}, occluded {pct(v['task_occluded'])}, no task {pct(v['no_task'])}, "
-          f"synthetic {pct(v['synthetic'])}); min confidence {meta['min_confidence']}; wrote {args.out or WEIGHTS}")
+          f"synthetic {pct(v['synthetic'])}); min confidence {meta['min_confidence']}; wrote {out}"
+          + (f" (fine-tuned from {init}: held-out {pct(meta['init']['val']['all'])} before)" if init else ""))
     return 0
 
 

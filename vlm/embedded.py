@@ -213,6 +213,42 @@ def check_tensors(header: dict, expected: dict, path: Path) -> None:
             raise _bad(path, f"tensor {name!r} has dtype {got_dtype}, the model expects {dtype}")
 
 
+def load_weights(path: Path | str):
+    """(net, arch, questions, meta, tensors) of a weights file, checked as described above
+    (metadata, tensor names, shapes, dtypes, finite values) before anything is built; a bad
+    file is one line naming it. Used by EmbeddedBackend and by `app.py train --init`."""
+    import torch
+    from safetensors import SafetensorError
+    from safetensors.torch import safe_open
+
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: embedded VLM weights missing; {TRAIN_HINT}")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            arch, questions, meta = check_metadata(f.metadata() or {}, path)
+            expected = expected_tensors(arch, len(questions))
+            header = {}
+            for k in f.keys():  # noqa: SIM118 - safe_open is not a dict
+                sl = f.get_slice(k)
+                header[k] = (tuple(int(n) for n in sl.get_shape()), str(sl.get_dtype()))
+            check_tensors(header, expected, path)
+            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
+    except (SafetensorError, OSError) as e:
+        raise UserError(f"{path}: not a valid embedded VLM weights file ({' '.join(str(e).split())}); "
+                        f"{TRAIN_HINT}") from None
+    for name, t in tensors.items():
+        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            raise UserError(f"{path}: tensor {name!r} holds NaN or infinite values; {TRAIN_HINT}")
+    net = build_net(arch)
+    state = {k[4:]: v for k, v in tensors.items() if k.startswith("net.")}
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as e:
+        raise UserError(f"{path}: weights do not fit the model ({str(e).splitlines()[0]}); {TRAIN_HINT}") from None
+    return net, arch, questions, meta, tensors
+
+
 class EmbeddedBackend(BackendBase):
     """The trained model as a backend (see the module docstring)."""
 
@@ -221,36 +257,11 @@ class EmbeddedBackend(BackendBase):
 
     def __init__(self, *, weights: Path | str | None = None):
         import torch
-        from safetensors import SafetensorError
-        from safetensors.torch import safe_open
 
         path = Path(weights) if weights is not None else WEIGHTS
-        if not path.is_file():
-            raise UserError(f"{path}: embedded VLM weights missing; {TRAIN_HINT}")
-        try:
-            with safe_open(str(path), framework="pt") as f:
-                arch, self.questions, self.meta = check_metadata(f.metadata() or {}, path)
-                expected = expected_tensors(arch, len(self.questions))
-                header = {}
-                for k in f.keys():  # noqa: SIM118 - safe_open is not a dict
-                    sl = f.get_slice(k)
-                    header[k] = (tuple(int(n) for n in sl.get_shape()), str(sl.get_dtype()))
-                check_tensors(header, expected, path)
-                tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118
-        except (SafetensorError, OSError) as e:
-            raise UserError(f"{path}: not a valid embedded VLM weights file ({' '.join(str(e).split())}); "
-                            f"{TRAIN_HINT}") from None
-        for name, t in tensors.items():
-            if t.is_floating_point() and not bool(torch.isfinite(t).all()):
-                raise UserError(f"{path}: tensor {name!r} holds NaN or infinite values; {TRAIN_HINT}")
+        self.net, arch, self.questions, self.meta, tensors = load_weights(path)
         self.path = path
         self.image_size = tuple(arch["image_size"])
-        self.net = build_net(arch)
-        state = {k[4:]: v for k, v in tensors.items() if k.startswith("net.")}
-        try:
-            self.net.load_state_dict(state)
-        except RuntimeError as e:
-            raise UserError(f"{path}: weights do not fit the model ({str(e).splitlines()[0]}); {TRAIN_HINT}") from None
         self.net.eval()
         q = tensors["question_embeddings"].float()
         self._q_cache = {text: q[i] for i, text in enumerate(self.questions)}

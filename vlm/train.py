@@ -11,6 +11,12 @@ rate, the epoch with the best held-out tree accuracy is kept. The confidence bel
 a label is not used (`min_confidence`, stored in the weights' metadata) is chosen on the
 held-out split: the threshold with the best held-out accuracy when an abstention counts
 as `unknown`. Writes the weights (safetensors) and the model card.
+
+Fine-tuning (`init`, `app.py train --init WEIGHTS`): the network starts from an existing
+weights file (checked like the loader checks it, vlm/embedded.py: load_weights; its
+architecture must be this one), its held-out accuracy before training is logged and kept
+in the metadata (`init.val`), and the metadata records what the starting model was trained
+on. Use a lower learning rate for it (the CLI's default with --init: FINE_TUNE_LR).
 """
 from __future__ import annotations
 
@@ -29,6 +35,7 @@ from vlm.embedded import (
     WEIGHTS,
     build_net,
     embed_questions,
+    load_weights,
     save_weights,
     to_tensor,
 )
@@ -38,6 +45,8 @@ from vlm.tree import load_tree
 log = logging.getLogger(__name__)
 
 CARD = WEIGHTS.parent / "MODEL_CARD.md"
+LR = 2e-3             # from scratch
+FINE_TUNE_LR = 3e-4   # from --init weights
 
 
 def load_dataset(dirs: list[Path], tree, *, split: str) -> dict:
@@ -61,7 +70,31 @@ def load_dataset(dirs: list[Path], tree, *, split: str) -> dict:
     if not images:
         raise UserError(f"no images in {', '.join(map(str, dirs))}")
     return {"images": np.stack(images), "answers": np.asarray(answers, dtype=np.float32), "records": records,
-            "dirs": [str(d) for d in dirs]}
+            "dirs": [str(d) for d in dirs], "recipes": [_recipe_of(Path(d)) for d in dirs],
+            "sources": [(str(d), _recipe_of(Path(d)), seed_runs(sorted(int(json.loads(line)["seed"]) for line in
+                         (Path(d) / "labels.jsonl").read_text().splitlines()))) for d in dirs]}
+
+
+def _recipe_of(d: Path) -> str:
+    """The recipe a dataset directory was made with (its manifest; in_distribution if none)."""
+    try:
+        return str(json.loads((d / "manifest.json").read_text()).get("recipe", "in_distribution"))
+    except (OSError, ValueError):
+        return "in_distribution"
+
+
+def init_net(path: Path, tree):
+    """The network of an existing weights file (validated by vlm.embedded.load_weights) and
+    what the file says about its own training, for fine-tuning."""
+    net, arch, questions, meta, _ = load_weights(path)
+    if arch != ARCH:
+        raise UserError(f"{path}: --init weights have architecture {arch}, this trainer builds {ARCH}")
+    if list(questions) != list(tree.questions):
+        log.warning("%s: its question table differs from vlm/questions/g1.yaml; the network is question-"
+                    "conditioned, training continues with the tree's questions", path)
+    keep = ("train_seeds", "n_train", "val_seeds", "n_val", "epochs", "best_epoch", "lr", "seed", "train_seconds",
+            "init")
+    return net, {"file": str(path), **{k: meta[k] for k in keep if k in meta}}
 
 
 def augment(x, gen):
@@ -179,9 +212,9 @@ def evaluate(tree, p_yes: np.ndarray, records: list[dict], p_synthetic: np.ndarr
     return out
 
 
-def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 64, lr: float = 2e-3,
+def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 64, lr: float = LR,
           seed: int = 0, threads: int = 2, out: Path = WEIGHTS, card: Path | None = CARD,
-          progress: bool = True) -> dict:
+          progress: bool = True, init: Path | None = None) -> dict:
     import torch
     from tqdm import tqdm
 
@@ -189,6 +222,10 @@ def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 6
     torch.use_deterministic_algorithms(True)
     torch.set_num_threads(max(1, int(threads)))
     tree = load_tree()
+    if init is not None:  # before the data: a bad file fails in one line, at once
+        net, init_meta = init_net(Path(init), tree)
+    else:
+        net, init_meta = build_net(ARCH), None
     t_load = time.perf_counter()
     tr = load_dataset(data, tree, split="train")
     va = load_dataset(val, tree, split="val")
@@ -196,7 +233,6 @@ def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 6
              time.perf_counter() - t_load)
     q_np = embed_questions(tree.questions)
     q = torch.from_numpy(q_np)
-    net = build_net(ARCH)
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=1e-5)
     steps_per_epoch = int(np.ceil(len(tr["images"]) / batch))
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=epochs * steps_per_epoch,
@@ -210,6 +246,10 @@ def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 6
     loss_fn = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
     best = None
     history = []
+    if init_meta is not None:
+        m0 = evaluate(tree, predict(net, va["images"], q), va["records"], predict_tensor(net, val_synthetic, q))
+        init_meta["val"] = {k: m0[k] for k in ("all", "task_clean", "task_occluded", "no_task", "synthetic")}
+        log.info("init %s: val tree accuracy %.4f before fine-tuning", init, m0["all"]["accuracy"])
     t0 = time.perf_counter()
     for epoch in range(epochs):
         net.train()
@@ -225,7 +265,7 @@ def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 6
             loss.backward()
             opt.step()
             sched.step()
-            total += float(loss) * len(idx)
+            total += float(loss.detach()) * len(idx)
             count += len(idx)
             bar.set_postfix(loss=f"{total / count:.4f}")
         metrics = evaluate(tree, predict(net, va["images"], q), va["records"], predict_tensor(net, val_synthetic, q))
@@ -249,7 +289,10 @@ def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 6
         "train_seconds": round(train_s, 1), "threads": threads, "val": best[3],
         "min_confidence": best[3]["calibration"]["min_confidence"],
         "torch": torch.__version__, "cpu": platform.processor() or platform.machine(),
+        "recipes": dict(zip(tr["dirs"], tr["recipes"])),
     }
+    if init_meta is not None:
+        meta["init"] = init_meta
     save_weights(Path(out), net, tree.questions, q_np, meta)
     n_params = sum(p.numel() for p in net.parameters())
     meta["parameters"] = int(n_params)
@@ -277,13 +320,31 @@ def write_card(path: Path, meta: dict, tr: dict, va: dict) -> None:
     def ranges(runs):
         return ", ".join(f"{a} .. {b}" for a, b in runs)
 
-    def recreate(runs, name):
-        return "\n".join(f"    python app.py dataset --n {b - a + 1} --seed {a} --render-scale 0.5 "
-                         f"--out data/vlm/{name}{i}"
-                         for i, (a, b) in enumerate(runs))
+    def recreate(sources):
+        return "\n".join(f"    python app.py dataset --n {b - a + 1} --seed {a}"
+                         f"{'' if recipe == 'in_distribution' else ' --recipe ' + recipe} --render-scale 0.5 "
+                         f"--out {d}{'' if len(runs) == 1 else f'_{i}'}"
+                         for d, recipe, runs in sources for i, (a, b) in enumerate(runs))
 
     def pct(m):
         return "n/a" if m["accuracy"] is None else f"{100 * m['accuracy']:.2f} % ({m['n']} images)"
+
+    init = meta.get("init")
+    if init:
+        iv = init.get("val", {}).get("all", {"accuracy": None})
+        fine_tune = f"""
+
+**Fine-tuning**: these weights start from `{init['file']}` (trained from scratch on
+{init.get('n_train', '?')} images, seeds {ranges(init.get('train_seeds', []))}, {init.get('epochs', '?')} epochs,
+one-cycle LR max {init.get('lr', '?')}; the data above), fine-tuned on the directories below
+(recipes: {', '.join(f'`{d}`: `{r}`' for d, r in meta['recipes'].items())}; `hard_cases` in
+`vlm/g1/compose.py` says what it oversamples). Held-out tree accuracy of the starting weights on
+this card's validation split: {pct(iv)}."""
+        init_row = f"\n| train (the starting weights) | {ranges(init.get('train_seeds', []))} | {init.get('n_train', '?')} |"
+        init_cmd = f" --init {init['file']} --lr {meta['lr']}"
+        init_note = "(the starting weights themselves are re-created as their own card says)\n"
+    else:
+        fine_tune = init_row = init_cmd = init_note = ""
 
     per_q = "\n".join(f"| `{k}` | {100 * a:.2f} % |" for k, a in v["per_question"].items())
     hist = ", ".join(f"{h['epoch']}: {100 * h['val_accuracy']:.1f} %" for h in meta["history"])
@@ -327,17 +388,17 @@ with one of its two required objects (the egg without the bottle, the held fork 
 added after the benchmark found those conditions weak. Viewpoint, placement and
 arm pose from the scenarios' ranges x 1.5; 5 light presets; a wood-textured table. Each batch
 also holds {SYNTHETIC_PER_BATCH} synthetic no-scene images (uniform colours, gradients, noise,
-colour patchworks; every answer "no").
+colour patchworks; every answer "no").{fine_tune}
 
 | split | seeds | images |
-| --- | --- | --- |
-| train | {ranges(meta['train_seeds'])} | {meta['n_train']} |
+| --- | --- | --- |{init_row}
+| train{' (fine-tuning)' if init else ''} | {ranges(meta['train_seeds'])} | {meta['n_train']} |
 | validation (held out) | {ranges(meta['val_seeds'])} | {meta['n_val']} (+ {SYNTHETIC_VAL} synthetic) |
 | test (benchmark only, never trained on) | 3000000 .. 3999999 | see `benchmarks/perception.py` |
 
 Directories: {', '.join(f'`{d}`' for d in tr['dirs'])} (train), {', '.join(f'`{d}`' for d in va['dirs'])} (val).
 
-**Training**: {meta['epochs']} epochs, batch {meta['batch']} (+ {SYNTHETIC_PER_BATCH} synthetic), Adam,
+**{'Fine-tuning' if init else 'Training'}**: {meta['epochs']} epochs, batch {meta['batch']} (+ {SYNTHETIC_PER_BATCH} synthetic), Adam,
 one-cycle LR max {meta['lr']}, seed {meta['seed']}, deterministic torch algorithms, {meta['threads']} CPU
 threads ({meta['cpu']}, torch {meta['torch']}); **{meta['train_seconds'] / 60:.1f} min** of training
 (rendering the data not included). Best epoch by held-out tree accuracy: {meta['best_epoch']}.
@@ -377,8 +438,9 @@ objects in view are resolved by the tree's order, not by what the user wants.
 Re-create (the same seeds give the same images; training is seeded and uses torch's
 deterministic algorithms, but bit-identical weights across machines were not checked):
 
-{recreate(meta['train_seeds'], 'train')}
-{recreate(meta['val_seeds'], 'val')}
-    python app.py train --data data/vlm/train* --val data/vlm/val* --epochs {meta['epochs']} --seed {meta['seed']}
-"""
+{recreate(tr['sources'])}
+{recreate(va['sources'])}
+    python app.py train --data {' '.join(tr['dirs'])} --val {' '.join(va['dirs'])} --epochs {meta['epochs']} \\
+        --batch {meta['batch']} --seed {meta['seed']}{init_cmd}
+{init_note}"""
     path.write_text(text)

@@ -16,6 +16,10 @@ beside the paper cup). A Recipe says how a sample treats them:
   distractors     primitive clutter (vlm.g1.render.DISTRACTORS) or meshes given as props
   occluder        a tall body between the camera and one required object (25-85 % visible)
 
+  extreme variants  variants drawn from the ends of the recipe's variant ranges (the
+                  smallest, largest, darkest, lightest; vlm/g1/variants.py: extremes)
+  mixture         `mix`: each seed picks one of several recipes (seeded), e.g. `hard_cases`
+
 Negatives ("none" family): an empty table with clutter, a scene's context without its
 required objects (the basket alone; the plates with only the egg; the raised empty hand
 above the cheese), or the camera turned away from the table.
@@ -75,9 +79,27 @@ class Recipe:
     none_families: tuple = (("empty", 0.3), ("context_only", 0.5), ("away", 0.2))
     keep_one_required: float = 0.5    # context_only, two required objects: keep one of them
     props: tuple = ("clutter", "train_meshes")   # the renderer's prop sets clutter is drawn from
+    extreme_variants: float = 0.0      # a drawn variant is one of the pool's extremes (variants.extremes)
+    multi_required: bool = False       # task scenes and context_only negatives only of scenes with 2+ required
+    mix: tuple = ()                    # ((name, weight, Recipe), ...): each seed draws one (the others unused)
 
 
 TRAIN = Recipe()
+# Fine-tuning data for what benchmarks/perception.py found weak (its suites were used to find
+# these failure modes; its test seeds are never rendered for training). Each seed draws one
+# part; only the training variants (variants.TRAIN) and the training clutter are used.
+HARD_CASES = Recipe(mix=(
+    ("train", 0.30, TRAIN),                                   # the ordinary mixture, against forgetting
+    # one of the two required objects with the scene's context: the egg without the bottle,
+    # the held fork without the cheese, the held sponge without the spill (and the reverse)
+    ("one_of_two", 0.15, Recipe(none_every=1, none_families=(("context_only", 1.0),), keep_one_required=1.0,
+                                multi_required=True)),
+    ("two_object_tasks", 0.10, Recipe(multi_required=True, none_every=0)),   # the same scenes, both objects
+    ("context_only", 0.07, Recipe(none_every=1, none_families=(("context_only", 1.0),))),
+    ("occluded", 0.15, Recipe(occlusion=1.0, none_every=0)),
+    ("extreme_variants", 0.15, Recipe(nominal_variant=0.0, extreme_variants=0.8, occlusion=0.15, none_every=0)),
+    ("clutter_only", 0.08, Recipe(none_every=1, none_families=(("empty", 1.0),), distractors=(0.0, 0.3, 0.4, 0.3))),
+))
 RECIPES = {
     "in_distribution": TRAIN,
     # Extra training data for the two-object conditions (the egg without the bottle, the held
@@ -85,6 +107,7 @@ RECIPES = {
     # its two required objects.
     "hard_negatives": Recipe(none_every=2, none_families=(("context_only", 0.8), ("empty", 0.2)),
                              keep_one_required=0.8),
+    "hard_cases": HARD_CASES,
     "context_removed": Recipe(keep_context=0.0, foreign_context=(1.0,), foreign_task=0.0,
                               distractors=(0.4, 0.4, 0.2), occlusion=0.0, none_every=0),
     "context_swapped": Recipe(keep_context=0.0, foreign_context=(0.0, 0.6, 0.4), foreign_task=0.0,
@@ -98,6 +121,13 @@ RECIPES = {
     "unseen_variants": Recipe(nominal_variant=0.0, variants=V.TEST, foreign_task=0.0, occlusion=0.0,
                               none_every=0),
 }
+
+
+def mix_part(seed: int, recipe: Recipe) -> tuple[str, Recipe]:
+    """The (name, recipe) a mixture recipe draws for this seed (its own seeded generator)."""
+    names, weights, parts = zip(*recipe.mix)
+    i = int(np.random.default_rng([seed, 17]).choice(len(parts), p=np.asarray(weights) / sum(weights)))
+    return names[i], parts[i]
 
 
 def roles(renderer: SceneRenderer, tree=None) -> dict[str, tuple[list[str], list[str]]]:
@@ -131,6 +161,7 @@ class Composer:
         self.r = renderer
         self.tree = tree or load_tree()
         self.roles = roles(renderer, self.tree)
+        self.multi_scenes = [s for s, (req, _) in self.roles.items() if len(req) > 1]
         # Kinds that stand on the table: alone they give no task (context: the basket, the
         # egg without its bottle) or they do (another task's object: the tomato).
         table_kinds = sorted({_visible_kind(o) for s in renderer.scenarios.values() for o in s.objects
@@ -148,10 +179,15 @@ class Composer:
     # ------------------------------------------------------------------ sampling
 
     def sample(self, seed: int, recipe: Recipe = TRAIN, *, scene: str | None = None) -> SceneSample:
+        part = ""
+        if recipe.mix:
+            part, recipe = mix_part(seed, recipe)
         rng = np.random.default_rng([seed, 11])
         if scene is None:
             if recipe.none_every and seed % recipe.none_every == recipe.none_every - 1:
                 scene = NONE_SCENE
+            elif recipe.multi_required:
+                scene = self.multi_scenes[seed % len(self.multi_scenes)]
             else:
                 scene = SCENES[seed % len(SCENE_KEYS)]
         light = int(rng.integers(len(LIGHT_PRESETS)))
@@ -161,6 +197,8 @@ class Composer:
             sample = self._negative(seed, family, recipe, rng, light)
         else:
             sample = self._task(seed, scene, recipe, rng, light)
+        if part:
+            sample.extra["part"] = part
         return self.finish(sample, recipe, rng)
 
     def _instance(self, scenario: Scenario, seed: int, recipe: Recipe):
@@ -205,7 +243,8 @@ class Composer:
     def _negative(self, seed, family, recipe, rng, light) -> SceneSample:
         if family == "context_only":
             # Scenes with something besides the task objects, or with two task objects.
-            with_context = [s for s, (req, ctx) in self.roles.items() if ctx or len(req) > 1]
+            with_context = [s for s, (req, ctx) in self.roles.items()
+                            if (len(req) > 1 if recipe.multi_required else ctx or len(req) > 1)]
             scene = with_context[int(rng.integers(len(with_context)))]
             scenario = self.r.scenarios[scene]
             instance = self._instance(scenario, seed, recipe)
@@ -238,10 +277,19 @@ class Composer:
 
     # ------------------------------------------------------------------ pieces
 
+    def _variant(self, kind: str, recipe: Recipe, rng) -> int:
+        """One of the recipe's variants (with p `extreme_variants` one of its extremes for
+        this kind; recipes without it draw exactly as before)."""
+        if recipe.extreme_variants and rng.uniform() < recipe.extreme_variants:
+            pool = V.extremes(self.r.kinds.index(kind), recipe.variants)
+            if pool:
+                return int(rng.choice(pool))
+        return int(rng.choice(recipe.variants))
+
     def _vary(self, it: Item, recipe: Recipe, rng) -> Item:
         if rng.uniform() < recipe.nominal_variant:
             return it
-        v = int(rng.choice(recipe.variants))
+        v = self._variant(it.kind, recipe, rng)
         if it.held:
             return dataclasses.replace(it, variant=v)
         # Keep it standing on the table: the origin's height scales with the body.
@@ -282,7 +330,7 @@ class Composer:
         z0, roll, pitch = self.rest[kind]
         it = Item(kind=kind, X_WO=RigidTransform(RollPitchYaw(roll, pitch, 0.0), [0, 0, -20.0]), copy=used)
         if rng.uniform() >= recipe.nominal_variant:
-            it = dataclasses.replace(it, variant=int(rng.choice(recipe.variants)))
+            it = dataclasses.replace(it, variant=self._variant(kind, recipe, rng))
         return self._free_spot(it, rng, fixed=[x for x in items if not x.held])
 
     def finish(self, sample: SceneSample, recipe: Recipe, rng) -> SceneSample:

@@ -60,6 +60,7 @@ def record_of(sample: SceneSample, renderer: SceneRenderer, tree=None) -> dict:
         "occluded_object": sample.occluded_object,
         "visible_fraction": round(float(sample.extra.get("visible_fraction", 1.0)), 4),
         "answers": dict(zip(tree.nodes, tree.answers_for(visible))),
+        **({"part": sample.extra["part"]} if sample.extra.get("part") else {}),  # a mixture's part
     }
 
 

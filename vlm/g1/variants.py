@@ -62,3 +62,17 @@ def variant(kind_index: int, v: int) -> Variant:
         shade = float(rng.choice([rng.uniform(0.62, 0.76), rng.uniform(1.16, 1.3)]))
     return Variant(scale=tuple(float(x) for x in size * aspect), shade=float(shade),
                    hue=float(rng.uniform(-0.03, 0.03)), saturation=float(rng.uniform(0.85, 1.1)))
+
+
+def extremes(kind_index: int, pool: tuple[int, ...]) -> tuple[int, ...]:
+    """The variants of `pool` at the ends of its ranges for this kind: the smallest and the
+    largest body (product of the axis scales), the darkest and the lightest shade (sorted,
+    no repeats). Only variants of `pool` are returned, so a training pool never yields a
+    held-out variant."""
+    pool = tuple(v for v in pool if v != 0)
+    if not pool:
+        return ()
+    size = {v: float(np.prod(variant(kind_index, v).scale)) for v in pool}
+    shade = {v: variant(kind_index, v).shade for v in pool}
+    return tuple(sorted({min(pool, key=size.get), max(pool, key=size.get),
+                         min(pool, key=shade.get), max(pool, key=shade.get)}))
