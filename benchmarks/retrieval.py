@@ -45,7 +45,9 @@ from rag.calibration import (
     LEGACY_SPLIT,
     TEST2_SPLIT,
     TEST_SPLIT,
+    calibrate,
     load_paraphrases,
+    observe,
 )
 from rag.index import IndexConfig, VectorIndex
 from rag.retrieval import Retriever
@@ -158,6 +160,60 @@ def protocol() -> str:
             + f". Thresholds fitted on: {', '.join(CALIBRATION_STYLES)} ({CALIBRATION_SPLIT.name}). "
             f"Tested on: {', '.join(TEST_STYLES)} ({TEST_SPLIT.name}), seen by neither; and on a second set, "
             f"{', '.join(TEST2_STYLES)} ({TEST2_SPLIT.name}), written after the first had been evaluated once.")
+
+
+# ------------------------------------------------------------------ 1b. how far thresholds can go
+
+# Which phrasing sets the thresholds are refitted on, and which are then scored (all three
+# sets' styles are disjoint from the databases' aliases).
+CEILING_FOLDS = ((("calibration",), ("held_out", "held_out_2")),
+                 (("calibration", "held_out"), ("held_out_2",)),
+                 (("calibration", "held_out_2"), ("held_out",)),
+                 (("calibration", "held_out", "held_out_2"), ("calibration", "held_out", "held_out_2")))
+
+
+def _accepts(o, t: dict) -> bool:
+    return (o.s1 >= t["impedance_min_score"] and o.m1 >= t["impedance_min_margin"]
+            and o.mn >= t["impedance_min_near_miss_margin"] and o.m2 >= t["gripper_min_margin"])
+
+
+def _scored(obs, t: dict) -> dict:
+    acc = [_accepts(o, t) for o in obs]
+    n_in = sum(o.in_scope for o in obs)
+    wrong = sum(a and not o.correct for a, o in zip(acc, obs))
+    return {"abstained_in_scope": _ratio(sum(not a for a, o in zip(acc, obs) if o.in_scope), n_in),
+            "accepted_wrong_all": _ratio(wrong, sum(acc)), "accepted_wrong": wrong, "accepted": sum(acc),
+            "oos_rejected": _ratio(sum(not a for a, o in zip(acc, obs) if not o.in_scope), len(obs) - n_in)}
+
+
+def threshold_ceiling(retriever: Retriever, sets: dict) -> list[dict]:
+    """The calibration method (rag.calibration.calibrate, two-stage) refitted on other groups
+    of phrasing sets, each scored on the sets it did not see; the last fold is fitted and
+    scored on all of them at once (in-sample): the least abstention any four thresholds on
+    these statistics reach at the calibration's bound on wrong answers."""
+    obs = {name: observe(retriever, rows, mode="two_stage") for name, rows in sets.items()}
+    out = []
+    for fit, scored in CEILING_FOLDS:
+        fitted = [o for name in fit for o in obs[name]]
+        t = calibrate(fitted)
+        in_sample = set(scored) == set(fit)
+        out.append({"fitted_on": list(fit), "thresholds": {k: v for k, v in t.items() if k != "calibration"},
+                    "scored": {"all": _scored(fitted, t)} if in_sample
+                    else {name: _scored(obs[name], t) for name in scored}})
+    return out
+
+
+def ceiling_table(rows: list[dict]) -> str:
+    out = ["Thresholds refitted on other phrasing sets (two-stage; the last row is in-sample on all three, "
+           "an upper bound for this scorer)", "",
+           "| fitted on | scored on | abstained in-scope | accepted but wrong, all (of accepted) | out-of-scope rejected |",
+           "| --- | --- | --- | --- | --- |"]
+    for r in rows:
+        for name, v in r["scored"].items():
+            out.append(f"| {' + '.join(r['fitted_on'])} | {name if name != 'all' else 'the same (in-sample)'} | "
+                       f"{pct(v['abstained_in_scope'])} | {pct(v['accepted_wrong_all'])} ({v['accepted_wrong']}/"
+                       f"{v['accepted']}) | {pct(v['oos_rejected'])} |")
+    return "\n".join(out)
 
 
 # ------------------------------------------------------------------ 2. latency
@@ -330,6 +386,10 @@ def main(argv=None) -> int:
             report["latency"] = latency(retriever, rows)
         if key == "held_out_2":
             tables.append(goals_line(res, "second held-out set"))
+    sets = {"calibration": load_paraphrases(CALIBRATION_SPLIT), "held_out": load_paraphrases(TEST_SPLIT),
+            "held_out_2": load_paraphrases(TEST2_SPLIT)}
+    report["threshold_ceiling"] = threshold_ceiling(retriever, sets)
+    tables.insert(5, ceiling_table(report["threshold_ceiling"]))
     tables.insert(3, latency_table(report["latency"]))
     if not args.skip_scale:
         report["scale"] = scale(args.scale_n)

@@ -219,3 +219,21 @@ def test_precomputed_labels_give_exactly_the_ids_and_scores_of_live_embedding(re
 def test_warming_refuses_an_unusable_label_in_one_line(retriever):
     with pytest.raises(UserError, match="empty query"):
         retriever.warm(["   "])
+
+
+def test_the_threshold_ceiling_counts_abstentions_wrong_answers_and_rejections_from_the_thresholds():
+    from benchmarks.retrieval import _scored
+    from rag.calibration import Observation
+
+    def obs(s1, correct, in_scope=True):
+        return Observation(s1=s1, m1=0.1, mn=0.1, s2=0.0, m2=0.1, in_scope=in_scope, correct=correct,
+                           impedance_correct=correct, gripper_correct=correct)
+
+    t = {"impedance_min_score": 0.5, "impedance_min_margin": 0.05, "impedance_min_near_miss_margin": 0.05,
+         "gripper_min_margin": 0.05}
+    rows = [obs(0.9, True), obs(0.8, False), obs(0.4, True), obs(0.3, False, in_scope=False),
+            obs(0.7, False, in_scope=False)]
+    got = _scored(rows, t)
+    assert got["abstained_in_scope"] == pytest.approx(1 / 3)
+    assert (got["accepted_wrong"], got["accepted"]) == (2, 3)  # the wrong in-scope one and the accepted out-of-scope one
+    assert got["oos_rejected"] == pytest.approx(0.5)
