@@ -39,7 +39,13 @@ import time
 import numpy as np
 
 from common.jsonio import write_json
-from rag.abstention import CALIBRATION_STYLES, MODES, TEST2_STYLES, TEST_STYLES
+from rag.abstention import (
+    CALIBRATION_STYLES,
+    MODES,
+    TEST2_STYLES,
+    TEST_STYLES,
+    Thresholds,
+)
 from rag.calibration import (
     CALIBRATION_SPLIT,
     LEGACY_SPLIT,
@@ -172,34 +178,28 @@ CEILING_FOLDS = ((("calibration",), ("held_out", "held_out_2")),
                  (("calibration", "held_out", "held_out_2"), ("calibration", "held_out", "held_out_2")))
 
 
-def _accepts(o, t: dict) -> bool:
-    return (o.s1 >= t["impedance_min_score"] and o.m1 >= t["impedance_min_margin"]
-            and o.mn >= t["impedance_min_near_miss_margin"] and o.m2 >= t["gripper_min_margin"])
-
-
-def _scored(obs, t: dict) -> dict:
-    acc = [_accepts(o, t) for o in obs]
-    n_in = sum(o.in_scope for o in obs)
-    wrong = sum(a and not o.correct for a, o in zip(acc, obs))
-    return {"abstained_in_scope": _ratio(sum(not a for a, o in zip(acc, obs) if o.in_scope), n_in),
-            "accepted_wrong_all": _ratio(wrong, sum(acc)), "accepted_wrong": wrong, "accepted": sum(acc),
-            "oos_rejected": _ratio(sum(not a for a, o in zip(acc, obs) if not o.in_scope), len(obs) - n_in)}
-
-
-def threshold_ceiling(retriever: Retriever, sets: dict) -> list[dict]:
+def threshold_ceiling(retriever: Retriever, sets: dict, folds=CEILING_FOLDS) -> list[dict]:
     """The calibration method (rag.calibration.calibrate, two-stage) refitted on other groups
-    of phrasing sets, each scored on the sets it did not see; the last fold is fitted and
-    scored on all of them at once (in-sample): the least abstention any four thresholds on
-    these statistics reach at the calibration's bound on wrong answers."""
+    of phrasing sets, each scored (retrieval with those thresholds, `score`) on the sets it
+    did not see; the last fold is fitted and scored on all of them at once (in-sample): the
+    least abstention any four thresholds on these statistics reach at the calibration's
+    bound on wrong answers. Each row keeps the calibrator's own in-sample counts
+    (`calibration`)."""
     obs = {name: observe(retriever, rows, mode="two_stage") for name, rows in sets.items()}
+
+    def scored_on(rows, thresholds: Thresholds) -> dict:
+        results = retriever.retrieve_many([r.text for r in rows], mode="two_stage", thresholds=thresholds)
+        return score(list(zip(rows, results)))
+
     out = []
-    for fit, scored in CEILING_FOLDS:
-        fitted = [o for name in fit for o in obs[name]]
-        t = calibrate(fitted)
+    for fit, scored in folds:
+        fitted = calibrate([o for name in fit for o in obs[name]])
+        thresholds = {k: v for k, v in fitted.items() if k != "calibration"}
+        t = Thresholds(**thresholds)
         in_sample = set(scored) == set(fit)
-        out.append({"fitted_on": list(fit), "thresholds": {k: v for k, v in t.items() if k != "calibration"},
-                    "scored": {"all": _scored(fitted, t)} if in_sample
-                    else {name: _scored(obs[name], t) for name in scored}})
+        out.append({"fitted_on": list(fit), "thresholds": thresholds, "calibration": fitted["calibration"],
+                    "scored": {"all": scored_on([r for name in fit for r in sets[name]], t)} if in_sample
+                    else {name: scored_on(sets[name], t) for name in scored}})
     return out
 
 
@@ -375,8 +375,9 @@ def main(argv=None) -> int:
                "Second held-out set (written after the first was evaluated; seen by neither)"),
               ("calibration", CALIBRATION_SPLIT, CALIBRATION_STYLES, "Calibration styles (thresholds fitted here)"),
               ("legacy", LEGACY_SPLIT, None, "Issue 4's generator paraphrases (styles not held out; for comparison)"))
-    for key, path, styles, title in suites:
-        rows = load_paraphrases(path, styles=styles)
+    phrasings = {key: load_paraphrases(path, styles=styles) for key, path, styles, _ in suites}
+    for key, _, styles, title in suites:
+        rows = phrasings[key]
         styles = styles or tuple(sorted({r.style for r in rows}))
         res = {mode: evaluate(retriever, rows, mode, styles) for mode in MODES}
         report[key] = res
@@ -384,13 +385,12 @@ def main(argv=None) -> int:
         if key == "held_out":
             tables.append(goals_line(res))
             report["latency"] = latency(retriever, rows)
+            tables.append(latency_table(report["latency"]))
         if key == "held_out_2":
             tables.append(goals_line(res, "second held-out set"))
-    sets = {"calibration": load_paraphrases(CALIBRATION_SPLIT), "held_out": load_paraphrases(TEST_SPLIT),
-            "held_out_2": load_paraphrases(TEST2_SPLIT)}
-    report["threshold_ceiling"] = threshold_ceiling(retriever, sets)
-    tables.insert(5, ceiling_table(report["threshold_ceiling"]))
-    tables.insert(3, latency_table(report["latency"]))
+            report["threshold_ceiling"] = threshold_ceiling(
+                retriever, {k: phrasings[k] for k in ("calibration", "held_out", "held_out_2")})
+            tables.append(ceiling_table(report["threshold_ceiling"]))
     if not args.skip_scale:
         report["scale"] = scale(args.scale_n)
         tables.append(scale_table(report["scale"]))

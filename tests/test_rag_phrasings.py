@@ -221,19 +221,14 @@ def test_warming_refuses_an_unusable_label_in_one_line(retriever):
         retriever.warm(["   "])
 
 
-def test_the_threshold_ceiling_counts_abstentions_wrong_answers_and_rejections_from_the_thresholds():
-    from benchmarks.retrieval import _scored
-    from rag.calibration import Observation
+def test_the_threshold_ceiling_scores_with_the_retrievers_rule_what_the_calibrator_counted(retriever):
+    """benchmarks/retrieval.py scores a fold by retrieving with its thresholds (Thresholds.reasons);
+    in-sample that must give the accepted and wrong counts the calibrator's own vectorised rule
+    counted when it chose them."""
+    from benchmarks.retrieval import threshold_ceiling
 
-    def obs(s1, correct, in_scope=True):
-        return Observation(s1=s1, m1=0.1, mn=0.1, s2=0.0, m2=0.1, in_scope=in_scope, correct=correct,
-                           impedance_correct=correct, gripper_correct=correct)
-
-    t = {"impedance_min_score": 0.5, "impedance_min_margin": 0.05, "impedance_min_near_miss_margin": 0.05,
-         "gripper_min_margin": 0.05}
-    rows = [obs(0.9, True), obs(0.8, False), obs(0.4, True), obs(0.3, False, in_scope=False),
-            obs(0.7, False, in_scope=False)]
-    got = _scored(rows, t)
-    assert got["abstained_in_scope"] == pytest.approx(1 / 3)
-    assert (got["accepted_wrong"], got["accepted"]) == (2, 3)  # the wrong in-scope one and the accepted out-of-scope one
-    assert got["oos_rejected"] == pytest.approx(0.5)
+    rows = load_paraphrases(CALIBRATION_SPLIT, styles=CALIBRATION_STYLES)
+    (fold,) = threshold_ceiling(retriever, {"calibration": rows}, folds=((("calibration",), ("calibration",)),))
+    got, counted = fold["scored"]["all"], fold["calibration"]
+    assert (got["accepted"], got["accepted_wrong"]) == (counted["accepted"], counted["accepted_wrong"])
+    assert got["answered_correctly"] == pytest.approx(counted["accepted_correct"] / counted["in_scope"])
