@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
 """Command line: list, run and record scenarios, render, retrieve, perceive, evaluate.
 
-Each command group lives in its own module with `register(subparsers)`; that function adds
-its sub-commands with `set_defaults(func=handler)`, and `handler(args) -> int` returns the
-exit code.
+Each command group is a module of cli/ with `register(subparsers)`; that function adds its
+sub-commands with `set_defaults(func=handler)`, and `handler(args) -> int` returns the exit
+code.
 
-Error policy (DESIGN.md, "Fail clearly"), one line on stderr in every case:
+Error policy (docs/errors.md), one line on stderr in every case:
 - Errors a user can cause (bad names, files, values; invalid UTF-8 on the command line; a
   `--record` path that is a file) are `UserError`: `error: <message>`, exit code 2.
 - Anything unexpected: `error: <ExceptionType>: <first line> (traceback in <log>)`, exit
@@ -34,15 +34,13 @@ from common.validation import one_line
 
 # Modules contributing sub-commands, in the order they appear in --help.
 COMMAND_MODULES = [
-    "diagrams.cli",
-    "diagrams.g1.cli",
-    "diagrams.g1.calibrate",
-    "rag.cli",
-    "diagrams.datasets",
-    "vlm.cli",
-    "diagrams.fetch.cli",
-    "vlm.fetch.agent_cli",
-    "diagrams.evaluate",
+    "cli.scenarios",
+    "cli.calibrate",
+    "cli.retrieve",
+    "cli.datasets",
+    "cli.vlm",
+    "cli.fetch",
+    "cli.eval",
 ]
 
 LOG_DIR = REPO / "out" / "logs"

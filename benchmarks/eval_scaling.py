@@ -20,7 +20,9 @@ import sys
 from pathlib import Path
 
 from common.evaluation import comparable, evaluate
-from diagrams.evaluate import describe, run_spec, spec_fetch, spec_g1
+from diagrams.fetch.spec import FetchRunSpec
+from diagrams.g1.spec import G1RunSpec
+from diagrams.runs import describe, run_row
 from scenarios.catalog import resolve
 
 
@@ -36,10 +38,11 @@ def main(argv=None) -> int:
     if ref.robot == "g1":
         from scenarios.g1.schema import load_scenario_file
         seed0 = load_scenario_file(ref.path).seed
-        specs = [spec_g1(args.scenario, seed0 + k, pin_label=True) for k in range(args.runs)]
+        specs = [G1RunSpec(scenario=args.scenario, seed=seed0 + k, pin_label=True).as_dict() for k in range(args.runs)]
     else:
         from scenarios.fetch.homes import split_seeds
-        specs = [spec_fetch(args.scenario, s, agent="expert") for s in split_seeds("test", args.runs)]
+        specs = [FetchRunSpec(scenario=args.scenario, seed=s, agent="expert").as_dict()
+                 for s in split_seeds("test", args.runs)]
     engines = [(e.split(":")[0], int(e.split(":")[1])) for e in args.engines.split(",")]
     minutes, rows = {}, {}
     for engine, workers in engines:
@@ -47,7 +50,7 @@ def main(argv=None) -> int:
         for r in range(args.repeats):
             out = args.out / f"{engine}_{workers}_{r}.json"
             out.unlink(missing_ok=True)
-            report = evaluate(specs, run_spec, workers=workers, engine=engine, out=out, describe=describe,
+            report = evaluate(specs, run_row, workers=workers, engine=engine, out=out, describe=describe,
                               command=["benchmarks/eval_scaling.py", *(argv if argv is not None else sys.argv[1:])])
             times.append(report["wall_time"] / 60)
             rows[(engine, workers)] = [comparable(x) for x in report["runs"]]

@@ -82,12 +82,12 @@ def run_episodes(args, specs: list[dict], *, script: str, argv, table_of) -> int
     """Runs the specs on app.py eval's runner, writes OUT/report.json and OUT/table.md
     (`table_of(rows)`), prints the table and the wall time."""
     from common.evaluation import evaluate
-    from diagrams.evaluate import describe, run_spec
+    from diagrams.runs import describe, run_row
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    report = evaluate(specs, run_spec, workers=args.jobs, engine="ray" if args.ray else "process",
+    report = evaluate(specs, run_row, workers=args.jobs, engine="ray" if args.ray else "process",
                       ray_address=args.ray or "local", out=out / "report.json", resume=args.resume,
                       command=[script, *(argv if argv is not None else sys.argv[1:])], describe=describe)
     md = table_of(report["runs"])
@@ -102,9 +102,9 @@ def main(argv=None) -> int:
     add_episode_options(ap, out=str(ROOT / "out" / "bench_fetch"))
     args = ap.parse_args(argv)
 
-    from diagrams.evaluate import spec_fetch
+    from diagrams.fetch.spec import FetchRunSpec
 
-    specs = [spec_fetch(args.scenario, seed, agent="expert") for seed in episode_seeds(args)]
+    specs = [FetchRunSpec(scenario=args.scenario, seed=seed, agent="expert").as_dict() for seed in episode_seeds(args)]
     return run_episodes(args, specs, script="benchmarks/fetch_expert.py", argv=argv, table_of=table)
 
 

@@ -28,7 +28,8 @@ import sys
 from pathlib import Path
 
 from common.evaluation import evaluate, load_report, spec_key
-from diagrams.evaluate import describe, run_spec, spec_g1
+from diagrams.g1.spec import G1RunSpec
+from diagrams.runs import describe, run_row
 from scenarios.g1.outcomes import active_arms
 from scenarios.g1.perturbation import OBSTACLE_NAME as OBSTACLE
 from scenarios.g1.schema import load_scenario
@@ -111,7 +112,8 @@ def main(argv=None) -> int:
             for setting in SETTINGS:
                 gains = {"retrieved": None, "stiff": fixed(*stiff, arms), "soft": fixed(*soft, arms)}[setting]
                 for k in range(args.seeds):
-                    spec = spec_g1(name, scenario.seed + k, pin_label=True, gains=gains, perturb=CONDITIONS[condition](k))
+                    spec = G1RunSpec(scenario=name, seed=scenario.seed + k, pin_label=True, gains=gains,
+                                     perturb=CONDITIONS[condition](k)).as_dict()
                     specs.append(spec)
                     cell.setdefault((name, setting, condition), []).append(spec_key(spec))
     print(f"{len(specs)} runs: {len(names)} scenes x {len(SETTINGS)} settings x {len(conditions)} conditions x "
@@ -121,7 +123,7 @@ def main(argv=None) -> int:
         if not report:
             raise SystemExit(f"--tables-only: no report at {args.out}")
     else:
-        report = evaluate(specs, run_spec, workers=args.workers, engine="ray" if args.ray else "process",
+        report = evaluate(specs, run_row, workers=args.workers, engine="ray" if args.ray else "process",
                           ray_address=args.ray or "local", out=args.out, resume=args.resume,
                           command=["benchmarks/g1_control.py", *(argv if argv is not None else sys.argv[1:])],
                           describe=describe)

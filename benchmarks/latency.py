@@ -3,7 +3,7 @@
 
     python benchmarks/latency.py IMAGE|DIR [...] [--repeats 10] [--cold-runs 3] [--out FILE.json]
 
-The path timed is exactly what `app.py perceive` runs per image (vlm/cli.py,
+The path timed is exactly what `app.py perceive` runs per image (cli/vlm.py,
 `perception_json`; RagSelector runs the same retrieval): the embedded VLM's question tree
 on the decoded image (vlm.classify, models/vlm/g1_embedded.safetensors) -> two-stage
 retrieval of its label (both FAISS searches, the per-entry merge, margins, abstention) ->
@@ -71,7 +71,7 @@ def build(variant: str) -> tuple[object, object, dict]:
 def image_to_parameters(classifier, retriever, name: str, rgb) -> tuple[float, dict]:
     """(wall ms, the perceive record + "classify_ms") for one image: classification +
     retrieval + K, D, angle."""
-    from vlm.cli import MIN_CONFIDENCE, perception_json
+    from vlm.classify import MIN_CONFIDENCE, perception_json
 
     t0 = time.perf_counter()
     outcome = classifier.classify(rgb)

@@ -7,7 +7,7 @@ success, dead loops and speed over N unseen episodes of a split (default: 100 te
         [--out out/bench_owmm_episodes] [--jobs 1] [--ray ADDRESS|local] [--resume]
     python benchmarks/owmm_episodes.py --agent hf:DIR --seeds 900052 900073   # just these episodes
 
-Each episode is a fresh home (seeded) with the agent deciding (`spec_fetch(..., agent=SPEC)`),
+Each episode is a fresh home (seeded) with the agent deciding (`FetchRunSpec(..., agent=SPEC)`),
 run through `app.py eval`'s runner (process pool, or Ray with --ray). Prints a Markdown table
 (benchmarks/fetch_expert.py's, plus the seconds per decision and the paper's OWMM-VLM-38B
 figures as a reference line) and writes the eval report (one row per episode) to
@@ -72,17 +72,19 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from common.errors import UserError
-    from diagrams.evaluate import check_specs, spec_fetch
+    from diagrams.fetch.spec import FetchRunSpec
+    from diagrams.runs import check_specs
     from scenarios.fetch.schema import parse_agent_spec
 
     try:
         parse_agent_spec(args.agent, file="--agent", field="agent")  # names the option, not the scenario
-        specs = [spec_fetch(args.scenario, seed, agent=args.agent, max_steps=args.max_steps)
+        typed = [FetchRunSpec(scenario=args.scenario, seed=seed, agent=args.agent, max_steps=args.max_steps)
                  for seed in episode_seeds(args)]
-        check_specs(specs[:1])  # a malformed --max-steps or scenario fails here, not in every worker
+        check_specs(typed[:1])  # a malformed --max-steps or scenario fails here, not in every worker
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    specs = [s.as_dict() for s in typed]
     return run_episodes(args, specs, script="benchmarks/owmm_episodes.py", argv=argv,
                         table_of=lambda rows: table(rows, args.agent))
 

@@ -397,3 +397,29 @@ class Retriever:
 def default_retriever(index_kind: str = "flat") -> Retriever:
     """The process-wide retriever over databases/*.json (built once per index kind)."""
     return Retriever(impedance=load_impedance(), gripper=load_gripper(), index_config=IndexConfig(kind=index_kind))
+
+
+def result_json(retriever, result) -> dict:
+    """The JSON object of one RetrievalResult (`app.py retrieve`, `app.py perceive`): ids,
+    labels, scores, margin, latency, and per arm the K, D and gripper angle the controller
+    would receive."""
+    params = retriever.control_parameters(result)
+    arms = {"left": params.left, "right": params.right}
+    return {
+        "impedance": {
+            "id": result.impedance.id if result.impedance else None,
+            "label": result.impedance.label if result.impedance else None,
+            "score": round(result.impedance_stage.score, 4),
+            "K": {a: list(p.K) for a, p in arms.items()},
+            "D": {a: list(p.D) for a, p in arms.items()},
+        },
+        "gripper": {
+            "id": result.gripper.id if result.gripper else None,
+            "label": result.gripper.label if result.gripper else None,
+            "score": round(result.gripper_stage.score, 4),
+            "angle": {a: p.gripper_angle for a, p in arms.items()},
+        },
+        "abstained": result.abstained,
+        "margin": round(result.margin, 4),
+        "latency_ms": round(result.latency_ms, 3),
+    }

@@ -45,7 +45,7 @@ def test_the_database_layout_survives_a_rewrite():
 
 
 def test_scaled_gains_become_gains_flags_that_run_parses():
-    from diagrams.g1.cli import parse_pins
+    from diagrams.g1.spec import parse_pins
     from diagrams.g1.pipeline import default_control_parameters
     from models.g1.config import load_station_config
     gains = scaled({"right": {"K": [4.0, 4.0, 4.0], "D": [1.5, 1.5, 1.5]}}, ["right"], 0.5, 2.0)

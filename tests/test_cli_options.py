@@ -11,7 +11,7 @@ from app import build_parser, main
 from common.errors import UserError
 from common.options import SEED_MAX, check_duration, check_seed
 from common.paths import REPO
-from diagrams.cli import check_run_options
+from cli.options import spec_from_args
 from scenarios.catalog import resolve
 
 
@@ -110,7 +110,7 @@ def test_run_option_checks_accept_only_values_in_range_and_fail_in_one_line(seed
     argv += [] if max_steps is None or robot == "g1" else [f"--max-steps={max_steps}"]
     args = build_parser().parse_args(argv)
     try:
-        check_run_options(args, robot)
+        spec_from_args(args, args.name, robot, args.seed).check_options()
     except UserError as e:
         assert "\n" not in str(e)
         return

@@ -44,12 +44,12 @@ def log_dir(tmp_path, monkeypatch):
 # ---------------------------------------------------------------- one line, exit codes
 
 def test_unexpected_exception_prints_one_line_and_writes_the_traceback_to_a_log_file(monkeypatch, capsys, log_dir):
-    import diagrams.cli
+    import cli.scenarios
 
     def broken_list(args):
         raise RuntimeError("boom in the list command\nsecond line of the message")
 
-    monkeypatch.setattr(diagrams.cli, "cmd_list", broken_list)
+    monkeypatch.setattr(cli.scenarios, "cmd_list", broken_list)
     assert app.main(["list"]) == 1
     lines = stderr_lines(capsys)
     assert len(lines) == 1, lines
@@ -66,12 +66,12 @@ def test_unexpected_exception_prints_one_line_and_writes_the_traceback_to_a_log_
 
 
 def test_unexpected_exception_in_a_recorded_run_puts_the_traceback_in_the_record_dir(monkeypatch, capsys, tmp_path, log_dir):
-    import diagrams.cli
+    import cli.scenarios
 
     def broken_run(args):
         raise ValueError("bad state")
 
-    monkeypatch.setattr(diagrams.cli, "cmd_run", broken_run)
+    monkeypatch.setattr(cli.scenarios, "cmd_run", broken_run)
     record = tmp_path / "rec"
     assert app.main(["run", "g1/grasp_lift", "--record", str(record)]) == 1
     lines = stderr_lines(capsys)
@@ -81,12 +81,12 @@ def test_unexpected_exception_in_a_recorded_run_puts_the_traceback_in_the_record
 
 
 def test_user_error_is_one_line_and_exit_2_without_a_log_file(monkeypatch, capsys, log_dir):
-    import diagrams.cli
+    import cli.scenarios
 
     def refusing_list(args):
         raise UserError("scenarios/g1/x.yaml: field 'duration' must be > 0")
 
-    monkeypatch.setattr(diagrams.cli, "cmd_list", refusing_list)
+    monkeypatch.setattr(cli.scenarios, "cmd_list", refusing_list)
     assert app.main(["list"]) == 2
     assert stderr_lines(capsys) == ["error: scenarios/g1/x.yaml: field 'duration' must be > 0"]
     assert not log_dir.exists()
@@ -125,14 +125,14 @@ def test_record_path_that_is_a_file_is_one_line_exit_2_before_building_and_leave
 
 
 def test_sigterm_raises_in_the_main_thread_and_exits_130_with_one_line(monkeypatch, capsys):
-    import diagrams.cli
+    import cli.scenarios
 
     def long_list(args):
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(5)  # the handler interrupts this
         raise AssertionError("SIGTERM did not interrupt")
 
-    monkeypatch.setattr(diagrams.cli, "cmd_list", long_list)
+    monkeypatch.setattr(cli.scenarios, "cmd_list", long_list)
     before = signal.getsignal(signal.SIGTERM)
     assert app.main(["list"]) == 130
     assert stderr_lines(capsys) == ["error: interrupted by SIGTERM"]

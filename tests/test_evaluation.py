@@ -1,4 +1,4 @@
-"""The evaluation runner (common/evaluation.py) and `app.py eval` (diagrams/evaluate.py):
+"""The evaluation runner (common/evaluation.py) and `app.py eval` (cli/eval.py, diagrams/runs.py):
 report format, resume, a failing run, same rows on every engine."""
 import json
 import os
@@ -7,7 +7,7 @@ import pytest
 
 from common.errors import UserError
 from common.evaluation import comparable, evaluate, spec_key
-from diagrams.evaluate import parse_seeds
+from diagrams.runs import parse_seeds
 
 
 def toy_worker(spec: dict) -> dict:
@@ -110,7 +110,7 @@ def test_bad_seed_text_is_one_line_error(text):
 def test_eval_refuses_options_of_the_other_robot(tmp_path, capsys):
     import app
     code = app.main(["eval", "fetch/pick_place", "--seeds", "0:1", "--pin-label", "--out", str(tmp_path / "r.json")])
-    assert code == 2 and "--pin-label do not apply" in capsys.readouterr().err
+    assert code == 2 and "--pin-label does not apply" in capsys.readouterr().err
 
 
 def test_eval_refuses_to_overwrite_a_report_without_resume(tmp_path, capsys):

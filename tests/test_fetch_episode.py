@@ -1,13 +1,13 @@
 """Whole episodes with the scripted expert, and the command-line entry points."""
 from __future__ import annotations
 
-import argparse
 import json
 
 import pytest
 
 from common.errors import UserError
-from diagrams.fetch.cli import run_fetch
+from cli.scenarios import run_fetch
+from diagrams.fetch.spec import FetchRunSpec
 from scenarios.fetch.schema import list_scenarios, load_scenario, scenario_path
 
 
@@ -33,8 +33,7 @@ def test_bad_scenario_field_is_a_user_error_naming_the_file(tmp_path):
 
 
 def test_expert_solves_the_quick_scenario_and_writes_the_run_directory(tmp_path):
-    args = argparse.Namespace(agent="expert", seed=None, record=str(tmp_path / "run"), max_steps=None)
-    code = run_fetch("fetch/quick", args)
+    code = run_fetch(FetchRunSpec(scenario="fetch/quick", agent="expert"), str(tmp_path / "run"))
     run = tmp_path / "run"
     summary = json.loads((run / "summary.json").read_text())
     assert code == 0, summary["history"]

@@ -6,7 +6,7 @@ import pytest
 
 from common.errors import UserError
 from common.types import ArmParameters, ControlParameters
-from diagrams.g1.cli import parse_pins
+from diagrams.g1.spec import parse_pins
 from scenarios.g1.outcomes import check_outcome, control_metrics
 from scenarios.g1.schema import OutcomeCheck
 

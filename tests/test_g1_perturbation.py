@@ -5,7 +5,7 @@ import pytest
 from pydrake.math import RigidTransform
 
 from common.errors import UserError
-from diagrams.cli import G1_ONLY, check_run_options
+from cli.options import G1_ONLY, check_robot_options
 from diagrams.g1.pipeline import motion_plans
 from diagrams.g1.station import build_g1_station
 from models.g1.config import load_station_config
@@ -71,7 +71,7 @@ def test_perturb_is_a_g1_only_run_option():
         name, seed, duration, max_steps, agent = "fetch/x", None, None, None, None
         perturb = ["obstacle"]
     with pytest.raises(UserError, match="--perturb"):
-        check_run_options(Args(), "fetch")
+        check_robot_options(Args(), "fetch", Args.name)
 
 
 def test_shift_direction_is_deterministic_per_seed_and_leaves_the_nominal_draw_alone():

@@ -1,7 +1,7 @@
 """The repository's layout rules (README: Architecture), checked on the source itself.
 
-- Floors, lowest first: common, models, scenarios, rag, vlm, skills, systems, diagrams;
-  benchmarks and app.py on top. A module imports only its own floor or lower ones
+- Floors, lowest first: common, models, scenarios, rag, vlm, skills, systems, diagrams,
+  benchmarks, cli (every argparse definition); app.py on top. A module imports only its own floor or lower ones
   (imports inside functions count too).
 - No import cycles between the project's modules.
 - Every module under systems/ defines a System (a LeafSystem or a Diagram subclass).
@@ -17,7 +17,7 @@ import pytest
 
 from common.paths import REPO
 
-FLOORS = ["common", "models", "scenarios", "rag", "vlm", "skills", "systems", "diagrams", "benchmarks"]
+FLOORS = ["common", "models", "scenarios", "rag", "vlm", "skills", "systems", "diagrams", "benchmarks", "cli"]
 MAX_LINES = 700
 
 

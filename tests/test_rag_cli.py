@@ -16,7 +16,7 @@ KEYS = {"impedance", "gripper", "abstained", "margin", "latency_ms"}
 @pytest.fixture
 def run(monkeypatch, capsys):
     # Only this command group: the test must not depend on the other groups importing.
-    monkeypatch.setattr(app, "COMMAND_MODULES", ["rag.cli"])
+    monkeypatch.setattr(app, "COMMAND_MODULES", ["cli.retrieve"])
 
     def _run(*argv):
         code = app.main(["retrieve", *argv])

@@ -13,7 +13,7 @@ from vlm.tree import load_tree
 def test_fast_render_matches_the_station_head_camera(tmp_path):
     from PIL import Image
 
-    from diagrams.g1.cli import render_instance
+    from diagrams.g1.run import render_instance
     from scenarios.g1.schema import load_scenario, sample_instance
     from vlm.g1.render import SceneRenderer, SceneSample
 

@@ -6,6 +6,8 @@
 """
 from __future__ import annotations
 
+import time
+
 from pathlib import Path
 
 import numpy as np
@@ -47,3 +49,34 @@ def make_classifier(spec: str = "embedded", *, trust_remote_code: bool = False,
                     weights: Path | str | None = None, tree: Path | str = G1_TREE) -> Classifier:
     return Classifier(backend=make_backend(spec, trust_remote_code=trust_remote_code, weights=weights),
                       tree=load_tree(tree))
+
+
+# Labels below this confidence go to the safe fallback in `perceive` when the backend has
+# no calibrated threshold of its own (the embedded model stores one; the G1 diagram's
+# RagSelector reads models/g1/g1_station.yaml: perception.min_label_confidence).
+MIN_CONFIDENCE = 0.5
+
+
+def perception_json(image_name: str, outcome, retriever, *, min_confidence: float, perceive_ms: float) -> dict:
+    """The one-line record of `perceive` for one classified image."""
+    from rag.retrieval import result_json
+
+    t0 = time.perf_counter()
+    if outcome.label and outcome.confidence >= min_confidence:
+        result = retriever.retrieve(outcome.label)
+        r = result_json(retriever, result)
+        abstained = r["abstained"]
+    else:
+        why = "no known task" if not outcome.label else \
+            f"label confidence {outcome.confidence:.2f} < {min_confidence:.2f}"
+        params = retriever.fallback_parameters(note=why)
+        arms = {"left": params.left, "right": params.right}
+        r = {"impedance": {"id": None, "label": None, "K": {a: list(p.K) for a, p in arms.items()},
+                           "D": {a: list(p.D) for a, p in arms.items()}},
+             "gripper": {"id": None, "label": None, "angle": {a: p.gripper_angle for a, p in arms.items()}}}
+        abstained = True
+    retrieve_ms = 1e3 * (time.perf_counter() - t0)
+    return {"image": image_name, "label": outcome.label,
+            "trace": [list(t) for t in outcome.trace], "confidence": round(outcome.confidence, 6),
+            "impedance": r["impedance"], "gripper": r["gripper"],
+            "latency_ms": round(perceive_ms + retrieve_ms, 3), "abstained": abstained}

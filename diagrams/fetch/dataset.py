@@ -1,6 +1,6 @@
 """Training data for the Fetch agent from the kinematic expert (diagrams/fetch/kinematic_episode.py):
 `app.py dataset fetch` (vlm/fetch/dataset.py shards) and `app.py export-owmm`
-(OWMM-Agent's InternVL jsonl, diagrams/fetch/cli.py).
+(OWMM-Agent's InternVL jsonl, cli/fetch.py).
 
 One sample per decision of an episode the kinematic expert completes (the object placed
 on the goal receptacle's surface; the others are counted, listed in the manifest and

@@ -14,7 +14,8 @@ import numpy as np
 
 from common.jsonio import append_jsonl, write_json
 from diagrams.fetch.pipeline import build_fetch_pipeline
-from scenarios.fetch.homes import Episode
+from diagrams.fetch.spec import FetchRunSpec
+from scenarios.fetch.homes import Episode, scenario_episode
 from scenarios.fetch.schema import FetchScenario
 
 
@@ -26,8 +27,19 @@ def make_policy(scenario: FetchScenario):
 
 
 
+def run(spec: FetchRunSpec, *, out_dir: Path | None = None, record: bool = False) -> dict:
+    """The one Fetch run path: `app.py run`, `app.py eval` and the benchmarks all come here.
+    Checks the spec, generates its episode (home, objects, instruction) and runs it
+    (`run_episode`); returns the summary."""
+    from scenarios.catalog import resolve
+
+    scenario = spec.check()
+    return run_episode(episode=scenario_episode(scenario, scenario.seed), scenario=scenario, out_dir=out_dir,
+                       record=record, name=resolve(spec.scenario).name)
+
+
 def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_dir: Path | None = None,
-                record: bool = False, log=None, on_decision=None) -> dict:
+                record: bool = False, log=None, on_decision=None, name: str = "") -> dict:
     """Builds the top-level diagram (which renders the pose graph), simulates until the
     monitor ends the episode, and returns the summary. With `out_dir`: writes summary.json, steps.jsonl,
     frames/, ego/ and (with `record`) recording.html, also when the run fails part-way or is
@@ -129,7 +141,7 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
         wall = _time.time() - t0 if t0 is not None else 0.0
         cpu = _time.process_time() - c0 if c0 is not None else 0.0
         sim_time = context.get_time() if context is not None else 0.0
-        summary = {"seed": episode.seed, "instruction": episode.instruction,
+        summary = {"scenario": name, "seed": episode.seed, "instruction": episode.instruction,
                    "target": episode.target_object.name, "start_receptacle": episode.start_receptacle,
                    "goal_receptacle": episode.goal_receptacle, "agent": summary_agent, "status": status}
         evaluated = None
@@ -163,6 +175,7 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
                 "done_reason": "interrupted" if status == "interrupted" else "error",
                 "object_final": [], "history": [],
             })
+        summary["success"] = bool(summary["success_strict"])
         summary.update({
             "stage": stage,
             "sim_time": round(sim_time, 3), "wall_time": round(wall, 3), "build_time": round(build_time, 3),

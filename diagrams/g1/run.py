@@ -32,10 +32,11 @@ from diagrams.g1.pipeline import (
     build_g1_pipeline,
     initialize_context,
 )
+from diagrams.g1.spec import G1RunSpec
 from diagrams.g1.station import MESHCAT_PUBLISH_PERIOD
 from models.g1.config import G1StationConfig
 from scenarios.g1.outcomes import active_arms, all_arm_metrics, evaluate_outcomes
-from scenarios.g1.schema import Instance, load_scenario, sample_instance, with_overrides
+from scenarios.g1.schema import Instance, load_scenario, sample_instance
 
 log = logging.getLogger(__name__)
 
@@ -292,14 +293,44 @@ def run_instance(instance: Instance, *, record_dir: Path | None = None, duration
     return RunResult(summary=summary, pipeline=pipeline, context=context, columns=cols, rows=rows)
 
 
-def run_scenario(name: str, *, seed: int | None = None, duration: float | None = None,
-                 record_dir: Path | None = None, control_parameters=None, source=None) -> RunResult:
-    scenario = load_scenario(name)
-    if duration is not None:
-        scenario = with_overrides(scenario, duration=duration)
-    instance = sample_instance(scenario, seed)
-    return run_instance(instance, record_dir=record_dir, control_parameters=control_parameters,
-                        source=source, name=name)
+def run(spec: G1RunSpec, *, record_dir: Path | None = None, cfg: G1StationConfig | None = None) -> RunResult:
+    """The one G1 run path: `app.py run`, `app.py eval`, `calibrate` and the benchmarks all
+    come here. Checks the spec, samples its instance and simulates it (`run_instance`)."""
+    from scenarios.catalog import resolve
+
+    scenario = spec.check()
+    return run_instance(sample_instance(scenario, spec.seed), record_dir=record_dir,
+                        source=spec.parameter_source(scenario), name=resolve(spec.scenario).name, cfg=cfg)
+
+
+def ground_truth(instance, station) -> dict:
+    """The instance's task and object poses (`station`: the G1Station it was built into)."""
+    gt = instance.scenario.ground_truth
+    fixed = {o.name for o in instance.scenario.objects if o.fixed}
+    objects = []
+    for name, X in station.X_WO.items():
+        objects.append({"name": name, "xyz": [round(float(v), 5) for v in X.translation()],
+                        "quaternion_wxyz": [round(float(v), 6) for v in X.rotation().ToQuaternion().wxyz()],
+                        "fixed": name in fixed})
+    return {"task_label": gt.task_label, "impedance_id": gt.impedance_id, "gripper_id": gt.gripper_id,
+            "seed": instance.seed, "objects": objects}
+
+
+def render_instance(name: str, seed: int | None, out: Path) -> dict:
+    """Renders the head camera for the randomized instance of scenario `name` (g1/NAME or a
+    YAML file's path); writes out (PNG) and its ground truth beside it (same name, .json).
+    Returns the ground truth."""
+    from scenarios.catalog import resolve
+    from scenarios.g1.schema import load_scenario_file
+
+    instance = sample_instance(load_scenario_file(resolve(name).path), seed)
+    pipeline = build_g1_pipeline(instance)
+    context = pipeline.diagram.CreateDefaultContext()  # the plant's defaults: the instance's state
+    out.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(head_camera_image(pipeline, context)).save(out)
+    truth = {"scenario": name, **ground_truth(instance, pipeline.station)}
+    write_json(out.with_suffix(".json"), truth)
+    return truth
 
 
 def example_diagram():

@@ -1,8 +1,7 @@
-"""`app.py dataset [g1|fetch]`: training data for either robot (registered at this floor because
-the Fetch's generator needs its station).
+"""`app.py dataset [g1|fetch]`: training data for either robot.
 
     dataset [g1] --n N --seed S --out DIR [--recipe NAME] [--full] [--render-scale F]
-        G1 head-camera renders + ground-truth answers (vlm/g1/dataset.py; vlm/cli.py: cmd_dataset)
+        G1 head-camera renders + ground-truth answers (vlm/g1/dataset.py; cli/vlm.py: cmd_dataset)
     dataset fetch --episodes N [--split train|val|test|test_unseen] [--offset K] [--workers W]
                   [--scenario NAME] --out DIR
         Fetch decision samples from the kinematic expert (diagrams/fetch/dataset.py) in the
@@ -57,7 +56,7 @@ def cmd_dataset(args) -> int:
         raise UserError(f"dataset {args.robot}: {', '.join(given)} {'does' if len(given) == 1 else 'do'} "
                         f"not apply to the {'G1' if args.robot == 'g1' else 'Fetch'}")
     if args.robot == "g1":
-        from vlm.cli import cmd_dataset as g1
+        from cli.vlm import cmd_dataset as g1
 
         for key, value in G1_DEFAULTS.items():
             if getattr(args, key) is None:

@@ -1,24 +1,66 @@
-"""`app.py train-agent`: trains the Fetch's embedded OWMM agent (vlm/fetch/train_agent.py).
+"""`app.py export-owmm` and `app.py train-agent`: the Fetch's OWMM data and agent.
 
+    export-owmm --episodes N --split SPLIT --out DIR [--offset K] [--scenario NAME] [--workers W]
+        the kinematic expert's decision points (diagrams/fetch/kinematic_episode.py, no physics)
+        as OWMM-Agent fine-tuning data (InternVL conversation jsonl, nine full-size images per
+        sample, frames shuffled per sample as in `app.py dataset fetch`)
     train-agent --data DIR [DIR ...] (--val DIR [DIR ...] | --holdout FRACTION)
                 [--epochs N] [--batch B] [--lr LR] [--seed S] [--threads T]
                 [--out FILE] [--card FILE] [--max-hours H]
-
-Reads the decision datasets of `app.py dataset fetch` (vlm/fetch/dataset.py), logs per-epoch
-train / held-out losses and held-out accuracies, and writes, only at the end, the weights
-(default models/fetch/owmm_embedded.safetensors) and the model card (default
-models/fetch/OWMM_MODEL_CARD.md). Prints one summary line.
+        trains the embedded OWMM agent (vlm/fetch/train_agent.py) on the decision datasets of
+        `app.py dataset fetch` (vlm/fetch/dataset.py); logs per-epoch train / held-out losses
+        and held-out accuracies, and writes, only at the end, the weights (default
+        models/fetch/owmm_embedded.safetensors) and the model card (default
+        models/fetch/OWMM_MODEL_CARD.md). Prints one summary line.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
+from cli.vlm import check_training_args
 from common.errors import UserError
-from common.options import check_float
-from vlm.cli import check_training_args
+from common.options import check_float, check_int
+
+
+def export_owmm(*, episodes: int, split: str, out: Path, scenario_name: str = "pick_place", offset: int = 0,
+                workers: int = 1) -> dict:
+    """OUT/owmm_<split>.jsonl from the kinematic expert (diagrams/fetch/dataset.py:
+    export_owmm): one InternVL sample per decision of the completed episodes, nine images
+    each (the scene frames in the sample's own order, then the head view), PNGs in
+    OUT/images/<seed>/."""
+    from diagrams.fetch.dataset import export_owmm as export
+
+    return export(episodes=episodes, split=split, out=out, scenario_name=scenario_name, offset=offset,
+                  workers=workers)
+
+
+def _export_handler(args) -> int:
+    from diagrams.fetch.dataset import check_seeds
+
+    check_seeds(args.split, args.episodes, args.offset)  # one-line errors for split and range
+    check_int(args.workers, "--workers", lo=1, hi=64)
+    export_owmm(episodes=args.episodes, split=args.split, out=Path(args.out), scenario_name=args.scenario,
+                offset=args.offset, workers=args.workers)
+    return 0
 
 
 def register(subparsers) -> None:
+    _register_export(subparsers)
+    _register_train_agent(subparsers)
+
+
+def _register_export(subparsers) -> None:
+    p = subparsers.add_parser("export-owmm", help="write the Fetch kinematic expert's decisions as OWMM-Agent jsonl")
+    p.add_argument("--episodes", type=int, default=10, help="number of episodes (seeds of the split)")
+    p.add_argument("--split", default="train", help="train (default), val, test or test_unseen")
+    p.add_argument("--offset", type=int, default=0, help="skip this many seeds of the split")
+    p.add_argument("--scenario", default="pick_place", help="fetch scenario whose settings to use")
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=_export_handler)
+
+
+def _register_train_agent(subparsers) -> None:
     p = subparsers.add_parser("train-agent", help="train the Fetch's embedded OWMM agent (writes models/fetch/)")
     p.add_argument("--data", nargs="+", required=True, metavar="DIR", help="training dataset directories")
     p.add_argument("--val", nargs="+", metavar="DIR", help="held-out dataset directories")

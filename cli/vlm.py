@@ -2,7 +2,7 @@
 
     dataset [g1] --n N --seed S --out DIR rendered images + ground-truth answers (vlm/g1/dataset.py);
                                           the handler is `cmd_dataset` here, the command is
-                                          registered by diagrams/datasets.py (with `dataset fetch`)
+                                          registered by cli/datasets.py (with `dataset fetch`)
     train --data DIR [DIR ...] --val DIR [--init WEIGHTS] [--lr LR]
                                           trains the embedded model (vlm/train.py); --init
                                           fine-tunes existing weights (default LR then lower)
@@ -33,10 +33,6 @@ from common.options import check_count, check_float, check_int, check_seed
 
 log = logging.getLogger(__name__)
 
-# Labels below this confidence go to the safe fallback in `perceive` when the backend has
-# no calibrated threshold of its own (the embedded model stores one; the G1 diagram's
-# RagSelector reads models/g1/g1_station.yaml: perception.min_label_confidence).
-MIN_CONFIDENCE = 0.5
 
 
 def register(subparsers) -> None:
@@ -61,6 +57,8 @@ def register(subparsers) -> None:
     p.add_argument("--trust-remote-code", action="store_true",
                    help="allow the model directory's own code (needed for Molmo); off by default")
     p.add_argument("--weights", metavar="FILE", help="embedded weights (default models/vlm/g1_embedded.safetensors)")
+    from vlm.classify import MIN_CONFIDENCE
+
     p.add_argument("--min-confidence", type=float, default=None,
                    help="labels below this confidence are not retrieved (default: the embedded model's "
                         f"threshold calibrated at training, else {MIN_CONFIDENCE})")
@@ -120,32 +118,8 @@ def cmd_train(args) -> int:
     return 0
 
 
-def perception_json(image_name: str, outcome, retriever, *, min_confidence: float, perceive_ms: float) -> dict:
-    """The one-line record of `perceive` for one classified image."""
-    from rag.cli import result_json
-
-    t0 = time.perf_counter()
-    if outcome.label and outcome.confidence >= min_confidence:
-        result = retriever.retrieve(outcome.label)
-        r = result_json(retriever, result)
-        abstained = r["abstained"]
-    else:
-        why = "no known task" if not outcome.label else \
-            f"label confidence {outcome.confidence:.2f} < {min_confidence:.2f}"
-        params = retriever.fallback_parameters(note=why)
-        arms = {"left": params.left, "right": params.right}
-        r = {"impedance": {"id": None, "label": None, "K": {a: list(p.K) for a, p in arms.items()},
-                           "D": {a: list(p.D) for a, p in arms.items()}},
-             "gripper": {"id": None, "label": None, "angle": {a: p.gripper_angle for a, p in arms.items()}}}
-        abstained = True
-    retrieve_ms = 1e3 * (time.perf_counter() - t0)
-    return {"image": image_name, "label": outcome.label,
-            "trace": [list(t) for t in outcome.trace], "confidence": round(outcome.confidence, 6),
-            "impedance": r["impedance"], "gripper": r["gripper"],
-            "latency_ms": round(perceive_ms + retrieve_ms, 3), "abstained": abstained}
-
-
 def cmd_perceive(args) -> int:
+    from vlm.classify import MIN_CONFIDENCE, perception_json
     from vlm.image import load_image
 
     if args.min_confidence is not None and not 0.0 <= args.min_confidence <= 1.0:

@@ -35,35 +35,11 @@ def register(subparsers) -> None:
     p.set_defaults(func=handle)
 
 
-def result_json(retriever, result) -> dict:
-    """The §5 object for one RetrievalResult."""
-    params = retriever.control_parameters(result)
-    arms = {"left": params.left, "right": params.right}
-    return {
-        "impedance": {
-            "id": result.impedance.id if result.impedance else None,
-            "label": result.impedance.label if result.impedance else None,
-            "score": round(result.impedance_stage.score, 4),
-            "K": {a: list(p.K) for a, p in arms.items()},
-            "D": {a: list(p.D) for a, p in arms.items()},
-        },
-        "gripper": {
-            "id": result.gripper.id if result.gripper else None,
-            "label": result.gripper.label if result.gripper else None,
-            "score": round(result.gripper_stage.score, 4),
-            "angle": {a: p.gripper_angle for a, p in arms.items()},
-        },
-        "abstained": result.abstained,
-        "margin": round(result.margin, 4),
-        "latency_ms": round(result.latency_ms, 3),
-    }
-
-
 def handle(args) -> int:
     # Imports here: `app.py --help` must not load torch.
     from rag.abstention import MODES
     from rag.index import IndexConfig
-    from rag.retrieval import Retriever, clean_query, default_retriever
+    from rag.retrieval import Retriever, clean_query, default_retriever, result_json
     from rag.schema import GRIPPER_PATH, IMPEDANCE_PATH, load_gripper, load_impedance
 
     assert set(MODE_CHOICES.values()) == set(MODES)
