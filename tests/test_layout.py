@@ -1,4 +1,4 @@
-"""The repository's layout rules (README: Architecture), checked on the source itself.
+"""The repository's layout rules (docs/architecture.md), checked on the source itself.
 
 - Floors, lowest first: common, models, scenarios, rag, vlm, skills, systems, diagrams;
   benchmarks and app.py on top. A module imports only its own floor or lower ones
