@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Image -> K, D, angle latency on one core (issue 11 §6), cold and warm.
+"""Image -> K, D, angle latency on one core, cold and warm.
 
     python benchmarks/latency.py IMAGE|DIR [...] [--repeats 10] [--cold-runs 3] [--out FILE.json]
 
@@ -13,7 +13,7 @@ in `perceive`'s latency_ms.
 
 Two variants: `precomputed` (the shipped path: the tree's labels and their stage-2 queries
 embedded once at start-up, `Retriever.warm`) and `live` (every label embedded per call,
-the path before issue 11).
+for comparison).
 
 - build: constructing the classifier, the retriever (model load + indexes) and `warm`,
   timed separately, in a fresh process;

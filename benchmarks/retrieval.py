@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Retrieval benchmark (issue 4 §6, issue 11 §5): accuracy on held-out phrasing styles,
+"""Retrieval benchmark: accuracy on held-out phrasing styles,
 calibrated abstention, latency, scale.
 
     python benchmarks/retrieval.py [--out FILE.json] [--scale-n 100000] [--skip-scale]
@@ -16,7 +16,7 @@ a second set written after the first had been evaluated once.
    correctly, abstained in-scope, accepted but wrong (in-scope answers with a wrong id, of
    the accepted in-scope answers; and, as the calibration counts it, wrong in-scope plus
    accepted out-of-scope, of all accepted) and out-of-scope rejected (by kind: other
-   robot tasks, near misses, nonsense). The calibration styles and issue 4's generator
+   robot tasks, near misses, nonsense). The calibration styles and the template generator's
    paraphrases (tests/data/retrieval_paraphrases_test.jsonl, styles not held out) follow
    for reference.
 2. Latency on this CPU, one query at a time: FAISS search after embedding (both stages),
@@ -70,7 +70,7 @@ SCALE_QUERY_NOISE = 1.0
 SCALE_QUERIES = 1_000
 # Latency: repetitions for the search-only timing.
 SEARCH_REPEATS = 2_000
-# The issue's goals on held-out styles (issue 11 §5).
+# The goals on held-out styles (benchmarks/README.md).
 GOALS = {"top1": 0.95, "abstained_in_scope": 0.05, "accepted_wrong": 0.02, "oos_rejected": 0.95}
 OOS_KINDS = ("other_task", "near_miss", "nonsense")
 
@@ -374,7 +374,7 @@ def main(argv=None) -> int:
               ("held_out_2", TEST2_SPLIT, TEST2_STYLES,
                "Second held-out set (written after the first was evaluated; seen by neither)"),
               ("calibration", CALIBRATION_SPLIT, CALIBRATION_STYLES, "Calibration styles (thresholds fitted here)"),
-              ("legacy", LEGACY_SPLIT, None, "Issue 4's generator paraphrases (styles not held out; for comparison)"))
+              ("legacy", LEGACY_SPLIT, None, "Template generator's paraphrases (styles not held out; for comparison)"))
     phrasings = {key: load_paraphrases(path, styles=styles) for key, path, styles, _ in suites}
     for key, _, styles, title in suites:
         rows = phrasings[key]

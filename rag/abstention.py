@@ -17,7 +17,7 @@ log = logging.getLogger(__name__)
 
 MODES = ("two_stage", "one_stage")
 
-# The phrasing protocol (issue 11 §5; tests/data/README.md): whole styles are held out.
+# The phrasing protocol (tests/data/README.md): whole styles are held out.
 # The databases' aliases are written in rag.schema.ALIAS_STYLES (paper, terse, synonym);
 # the thresholds are fitted on CALIBRATION_STYLES only; retrieval is tested on
 # TEST_STYLES, which neither the databases nor the calibration ever saw.

@@ -54,7 +54,7 @@ log = logging.getLogger(__name__)
 TEST_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_phrasings_test.jsonl"
 # The second held-out set (rag.abstention.TEST2_STYLES): benchmarks/retrieval.py only.
 TEST2_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_phrasings_test2.jsonl"
-# Issue 4's paraphrases (one generator, styles not held out): a regression table only.
+# The template generator's paraphrases (one generator, styles not held out): a regression table only.
 LEGACY_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_paraphrases_test.jsonl"
 THRESHOLDS_MODULE = Path(__file__).resolve().parent / "thresholds.py"
 # Upper bound on the conservative rate of accepted-but-wrong answers on the calibration split.

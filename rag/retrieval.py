@@ -5,7 +5,7 @@ Stage 1: the task label -> the impedance entry. Stage 2: label + the retrieved e
 description -> the gripper entry. The one-stage mode (label -> gripper directly) exists for
 the ablation.
 
-Several vectors per entry (issue 11): each entry is indexed by its label + description
+Several vectors per entry: each entry is indexed by its label + description
 and by each of its aliases (rag/schema.py, ALIAS_STYLES), so any phrasing can match. A
 search fetches enough vectors to see the best TOP_K distinct entries and merges them per
 entry (an entry's score is its best vector's cosine), so margins are between entries,
@@ -19,7 +19,7 @@ top-1 score, one of the stage-1 margins or the stage-2 margin is below its calib
 `fallback_parameters` gives the most compliant validated gains of the database on both
 arms and both grippers open, and the abstention is logged.
 
-Precomputed queries (issue 11 §6): a VLM's labels are a closed set, so `warm(labels)`
+Precomputed queries: a VLM's labels are a closed set, so `warm(labels)`
 embeds each label and the stage-2 query built from it once, at start-up, with the same
 single-query call as a live query (identical vectors, so identical ids and scores). A
 query whose exact text was warmed skips only the embedding; both FAISS searches, the

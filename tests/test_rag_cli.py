@@ -1,5 +1,5 @@
-"""`app.py retrieve "TEXT"`: exactly one JSON object on stdout (issue 4 §5), and one-line
-errors with exit code 2 for bad queries and bad databases (§7)."""
+"""`app.py retrieve "TEXT"`: exactly one JSON object on stdout, and one-line
+errors with exit code 2 for bad queries and bad databases."""
 from __future__ import annotations
 
 import json

@@ -1,4 +1,4 @@
-"""Issue 11: several phrasings per entry (aliases, near misses) merged per entry, the
+"""Several phrasings per entry (aliases, near misses) merged per entry, the
 held-out-styles protocol of the phrasing sets, and precomputed queries for a closed label
 set (identical results, only the embedding skipped)."""
 from __future__ import annotations
@@ -32,10 +32,10 @@ from rag.schema import (
     parse_impedance,
 )
 
-# The requests quoted in issue 11 (written by someone else; part of the `free` test style).
+# Requests written by someone outside the project (part of the `free` test style).
 ISSUE_QUOTES = ("glide the hand along the bumpy board while keeping contact", "pick the object up off the table",
                 "lift a tabletop object with the right gripper")
-# HEAD's thresholds before issue 11 (one vector per entry, calibrated on issue 4's paraphrases).
+# Thresholds of one vector per entry, calibrated on the template generator's paraphrases.
 OLD_THRESHOLDS = Thresholds(impedance_min_score=0.4033, impedance_min_margin=0.0657, gripper_min_margin=0.0602)
 KINDS = {"other_task", "near_miss", "nonsense"}
 
@@ -167,7 +167,7 @@ def test_a_held_out_request_the_old_single_vector_index_missed_now_resolves(retr
     old = Retriever(impedance=parse_impedance(strip(IMPEDANCE_PATH), path=IMPEDANCE_PATH),
                     gripper=parse_gripper(strip(GRIPPER_PATH), path=GRIPPER_PATH),
                     embedder=retriever.embedder, thresholds=OLD_THRESHOLDS)
-    text = "lift a tabletop object with the right gripper"  # issue 11, style `free`
+    text = "lift a tabletop object with the right gripper"  # style `free`
     before = old.retrieve(text)
     assert before.abstained and "impedance margin" in before.reason
     after = retriever.retrieve(text)

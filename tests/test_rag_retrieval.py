@@ -1,5 +1,5 @@
 """Embedder, FAISS index, two-stage and one-stage retrieval, calibrated abstention and the
-safe fallback (issue 4 §2-3, §7). The model is loaded once per process."""
+safe fallback. The model is loaded once per process."""
 from __future__ import annotations
 
 import json
@@ -138,7 +138,7 @@ def test_unknown_mode_is_a_user_error(retriever):
         retriever.retrieve("wipe the table", mode="three_stage")
 
 
-# ------------------------------------------------------------------ bad queries (§7)
+# ------------------------------------------------------------------ bad queries
 
 
 @pytest.mark.parametrize("text", ["", "   \n\t "])
@@ -233,8 +233,8 @@ def test_legacy_paraphrase_split_is_valid():
 
 
 def test_two_stage_accuracy_and_confident_errors_on_the_legacy_paraphrases(retriever):
-    """Regression floor on issue 4's generator paraphrases (now a comparison table: the
-    held-out styles of issue 11 are in tests/test_rag_phrasings.py)."""
+    """Regression floor on the template generator's paraphrases (a comparison table: the
+    held-out styles are in tests/test_rag_phrasings.py)."""
     rows = load_paraphrases(LEGACY_SPLIT)
     results = retriever.retrieve_many([r.text for r in rows])
     in_scope = [(r, x) for r, x in zip(rows, results) if r.impedance_id is not None]

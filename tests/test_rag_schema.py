@@ -1,5 +1,5 @@
 """Database schema and validation (no model needed): the shipped databases, and every bad
-input of issue 4 §7 ending in one UserError line that names the file (and line/field)."""
+input ending in one UserError line that names the file (and line/field)."""
 from __future__ import annotations
 
 import copy
@@ -130,7 +130,7 @@ def test_text_fingerprint_ignores_numbers_but_not_descriptions(tmp_path):
     assert load_gripper(_write(tmp_path, data, "g.json")).text_fingerprint() != base
 
 
-# ------------------------------------------------------------------ bad input (issue 4 §7)
+# ------------------------------------------------------------------ bad input
 
 
 def test_malformed_json_error_names_the_file_and_line(tmp_path):
@@ -245,7 +245,7 @@ def test_parse_keeps_entries_immutable():
     assert math.isclose(db.get("wipe_table").arms["right"].K[0], 3.5)
 
 
-# ------------------------------------------------------------------ phrasings (issue 11 §5)
+# ------------------------------------------------------------------ phrasings
 
 
 def test_shipped_entries_carry_aliases_in_the_declared_styles_and_near_misses():

@@ -1,6 +1,6 @@
 """The committed embedded model reads rendered head-camera images it has never seen (test
 seeds, vlm/g1/seeds.py) and classifies them by the objects in view, not their context
-(issue 11's counterfactual probes); blank images are no task; other sizes and aspects
+(counterfactual probes); blank images are no task; other sizes and aspects
 work; `perceive` prints one JSON line per image in order and names a corrupt file in one
 line. Speed is measured by benchmarks/perception.py, not here."""
 import json
@@ -90,7 +90,7 @@ def edited(renderer, scene, seed, *, drop=(), move=None):
     return renderer.render(SceneSample(scene=scene, seed=seed, instance=inst, light=0, items=tuple(items)))
 
 
-# The probes of issue 11: the context without the task object must not give the task;
+# Counterfactual probes: the context without the task object must not give the task;
 # the task object without (or with other) context keeps it.
 COUNTERFACTUALS = [
     ("g1/pick_tomato", {"drop": ("tomato",)}, "not", "pick_tomato"),

@@ -1,7 +1,7 @@
 """Seeded homes and pick-and-place episodes for the Fetch station (plain Python, no Drake).
 
 A home is a row or an L of 3-4 rooms (kitchen, living room, bedroom, dining room) with
-1.1 m doorways, furniture built from boxes (tables, counters, shelves, sofa, bed, cabinets,
+1.2 m doorways (DOOR_WIDTH), furniture built from boxes (tables, counters, shelves, sofa, bed, cabinets,
 ...), each receptacle with a placement surface, and an occupancy grid. An episode picks a
 target object on one receptacle, a goal receptacle, distractors, a start pose and one of the
 paraphrased instructions "Move {object} from the {receptacle} to the {goal}".

@@ -46,7 +46,7 @@ class FetchCommandMux(Diagram):
     desired velocities are zero, so the PD's D term damps them). Drake's Multiplexer and
     MatrixGain (C++, a function of the inputs only), evaluated at every control sample. It
     replaces a Python LeafSystem with the same ports and values; the episode speed-up
-    measured was negligible (paired CPU-time ratio 1.006, issue 13 §5).
+    measured was negligible (paired CPU-time ratio 1.006).
     """
 
     def __init__(self):

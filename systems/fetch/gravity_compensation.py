@@ -25,7 +25,7 @@ class FetchGravityCompensation(Diagram):
 
     Drake's InverseDynamics in gravity-compensation mode on the control plant, then the
     transposed actuation matrix, both C++; it replaces a Python LeafSystem with the same
-    ports and values (no measurable episode speed-up, issue 13 §5). Keeps `plant` alive.
+    ports and values (no measurable episode speed-up). Keeps `plant` alive.
     """
 
     def __init__(self, *, plant: MultibodyPlant | None = None):

@@ -7,7 +7,7 @@ solution holds them; with `use_robot_state` the step starts from the measured po
 except that nothing is solved while `use_robot_state` is true: FetchArm asserts it exactly
 when its output is unused (idle, joint-space phases), and the integrator solved its QP
 there too, at every period of every episode: ~9 % of the Fetch's CPU time while it drives
-(perf, issue 13 §5); over whole expert episodes the paired CPU-time ratio is 1.04. Then the
+(perf); over whole expert episodes the paired CPU-time ratio is 1.04. Then the
 held positions just follow the robot, so the first solved step starts from the measured
 positions; the integrator's starts from those plus the one step it had taken towards the
 pose the arm was already holding.
