@@ -109,7 +109,7 @@ def test_outcome_and_history_lines_have_the_dispatchers_form(episode0, kin):
                           goal_wall_clearance=p.goal_wall_clearance, goal_slack=p.goal_slack)
     end = planner.plan(np.asarray(r.episode.start_pose[:2]), p_W, max_goal_distance=p.max_goal_distance)[-1]
     outcome = second.status_after.outcome
-    assert outcome == f"navigation succeeded: base at ({end[0]:.2f}, {end[1]:.2f}) facing the point"
+    assert outcome.text() == f"navigation succeeded: base at ({end[0]:.2f}, {end[1]:.2f}) facing the point"
     system.GetInputPort("nav_state").FixValue(context, NavState(seq=2, active=False, result=outcome, success=True))
     advance(simulator, 0.03)
     assert out(system, context, "status").history == second.status_after.history

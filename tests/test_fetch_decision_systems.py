@@ -39,6 +39,7 @@ from skills.fetch.types import (
 from systems.fetch.agent import OwmmAgent
 from systems.fetch.dispatcher import ActionDispatcher
 from systems.fetch.monitor import EpisodeMonitor
+from vlm.fetch.actions import ActionResult, Outcome
 from vlm.fetch.observation import ReplayPolicy
 from vlm.fetch.owmm_schema import (
     ParsedAction,
@@ -148,7 +149,7 @@ def test_dispatcher_turns_an_invalid_reply_into_a_failure_in_its_status_and_hist
     advance(simulator, 0.01)
     status = out(system, context, "status")
     assert status.seq == 1 and not status.busy
-    assert status.outcome == parsed.message and status.outcome.startswith("invalid reply (not_json)")
+    assert status.outcome.text() == parsed.message and status.outcome.text().startswith("invalid reply (not_json)")
     assert status.history == (f"Step 1: invalid reply -> {parsed.message}",)
     assert status.keys == (("invalid", "not_json"),)
     assert out(system, context, "nav_command").seq == 0 and out(system, context, "arm_command").seq == 0
@@ -171,10 +172,11 @@ def test_dispatcher_sends_a_nav_box_to_its_backprojected_point_and_reports_the_o
     advance(simulator, 0.1)  # the skill is still running
     assert out(system, context, "status").busy
     result = "navigation succeeded: base at (2.00, 3.00) facing the point"
-    system.GetInputPort("nav_state").FixValue(context, NavState(seq=1, active=False, result=result, success=True))
+    system.GetInputPort("nav_state").FixValue(context, NavState(seq=1, active=False, success=True,
+                                                                result=ActionResult.nav_succeeded(2.0, 3.0)))
     advance(simulator, 0.05)
     status = out(system, context, "status")
-    assert status.seq == 1 and not status.busy and status.outcome == result
+    assert status.seq == 1 and not status.busy and status.outcome.text() == result
     assert status.history == (f"Step 1: nav_to_point([400, 300, 600, 500]) -> {result}",)
     assert status.keys == (("nav_to_point", None, (400.0, 300.0, 600.0, 500.0)),)
 
@@ -185,7 +187,7 @@ def test_dispatcher_nav_box_without_depth_fails_without_moving(kin):
     advance(simulator, 0.01)
     status = out(system, context, "status")
     assert status.seq == 1 and not status.busy
-    assert status.outcome == "navigation failed: no depth at the box centre in the current view"
+    assert status.outcome.text() == "navigation failed: no depth at the box centre in the current view"
     assert out(system, context, "nav_command").seq == 0
 
 
@@ -208,7 +210,7 @@ def test_dispatcher_nav_box_after_a_scene_frame_search_refers_to_that_frame(kin,
     advance(simulator, 0.01)
     status = out(system, context, "status")
     assert status.seq == 1 and not status.busy and status.reference_frame == 2
-    assert status.outcome == "retrieved scene frame 2; the next nav_to_point box refers to Image-2"
+    assert status.outcome.text() == "retrieved scene frame 2; the next nav_to_point box refers to Image-2"
     assert out(system, context, "nav_command").seq == 0  # the robot does not move
     box = (100, 200, 300, 400)
     system.GetInputPort("action").FixValue(context, agent_action(2, "nav_to_point", box_text(box)))
@@ -224,7 +226,7 @@ def test_dispatcher_search_for_a_missing_scene_frame_fails(kin):
     system.GetInputPort("action").FixValue(context, agent_action(1, "search_scene_frame", 3))
     advance(simulator, 0.01)
     status = out(system, context, "status")
-    assert status.seq == 1 and status.outcome == "failed: there is no scene frame 3" and status.reference_frame == 0
+    assert status.seq == 1 and status.outcome.text() == "failed: there is no scene frame 3" and status.reference_frame == 0
 
 
 def test_dispatcher_refuses_a_place_when_not_holding(kin):
@@ -232,7 +234,7 @@ def test_dispatcher_refuses_a_place_when_not_holding(kin):
     system.GetInputPort("action").FixValue(context, agent_action(1, "place", box_text((400, 300, 600, 500))))
     advance(simulator, 0.01)
     status = out(system, context, "status")
-    assert status.outcome == "place failed: the robot is not holding anything"
+    assert status.outcome.text() == "place failed: the robot is not holding anything"
     assert out(system, context, "arm_command").seq == 0
 
 
@@ -258,7 +260,7 @@ def test_dispatcher_turns_a_pick_box_into_an_arm_command_at_the_grasp_point_then
     assert cmd.clear_z is None
     assert cmd.grip_above_bottom == pytest.approx(top - 0.035 - 0.75, abs=0.006)
     # The arm reports success: the dispatcher now holds the object ...
-    system.GetInputPort("arm_state").FixValue(context, ArmState(seq=1, kind="pick", result="pick succeeded: holding the object",
+    system.GetInputPort("arm_state").FixValue(context, ArmState(seq=1, kind="pick", result=ActionResult(Outcome.PICKED),
                                                                 success=True))
     advance(simulator, 0.02)
     status = out(system, context, "status")
@@ -269,7 +271,7 @@ def test_dispatcher_turns_a_pick_box_into_an_arm_command_at_the_grasp_point_then
     system.GetInputPort("action").FixValue(context, agent_action(2, "pick", box_text(box)))
     advance(simulator, 0.02)
     status = out(system, context, "status")
-    assert status.seq == 2 and status.outcome == "pick failed: already holding an object" and status.holding
+    assert status.seq == 2 and status.outcome.text() == "pick failed: already holding an object" and status.holding
     assert out(system, context, "arm_command").seq == 1
     # ... and a place on the free table beside it goes to the surface point under the box,
     # with the grasp height from the pick.
@@ -283,7 +285,7 @@ def test_dispatcher_turns_a_pick_box_into_an_arm_command_at_the_grasp_point_then
     assert place.grip_above_bottom == pytest.approx(cmd.grip_above_bottom)
     # The released object ends the holding; the episode's final action is done.
     system.GetInputPort("arm_state").FixValue(context, ArmState(seq=3, kind="place", success=True,
-                                                                result="place succeeded: the object was released"))
+                                                                result=ActionResult(Outcome.PLACED)))
     advance(simulator, 0.02)
     status = out(system, context, "status")
     assert status.seq == 3 and status.placed and not status.holding and not status.busy

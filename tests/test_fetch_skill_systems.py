@@ -23,6 +23,7 @@ from fetch_system_fixtures import (
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
+from common.angles import wrap_angle
 from models.fetch.robot import (
     ARM8,
     CARRY,
@@ -151,10 +152,6 @@ def make_navigation(nav_world, kin, *, initial_pose=START, measured=START):
     return system, context, Simulator(system, context)
 
 
-def _wrap(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 def _distance_to_polyline(p, pts):
     best = math.inf
     for a, b in pairwise(pts):
@@ -184,7 +181,7 @@ def test_navigation_outputs_the_start_pose_and_driving_head_before_any_command(n
     advance(simulator, 0.5)  # seq 0 is no command
     np.testing.assert_array_equal(out(system, context, "base_desired"), [*START, 0, 0, 0])
     s = out(system, context, "state")
-    assert not s.active and s.seq == 0 and s.result == "" and s.segments == ()
+    assert not s.active and s.seq == 0 and s.result is None and s.segments == ()
 
 
 def test_navigation_moves_along_the_planned_path_and_ends_facing_the_point(nav_world, kin):
@@ -193,14 +190,14 @@ def test_navigation_moves_along_the_planned_path_and_ends_facing_the_point(nav_w
     system.GetInputPort("command").FixValue(context, NavCommand(seq=1, p_W=FAR_SIDE))
     advance(simulator, 0.01)
     s = out(system, context, "state")
-    assert s.seq == 1 and s.active and s.result == ""
+    assert s.seq == 1 and s.active and s.result is None
     pts = planner.plan(np.array(START[:2]), FAR_SIDE, max_goal_distance=params.max_goal_distance)
     assert len(pts) >= 3  # the table is in the way: not a straight line
     end = s.segments[-1].end
     np.testing.assert_allclose(end[:2], pts[-1], atol=1e-9)
     assert planner.grid.is_free(end[:2])
     heading = math.atan2(FAR_SIDE[1] - end[1], FAR_SIDE[0] - end[0])
-    assert abs(_wrap(end[2] - heading)) < 1e-9
+    assert abs(wrap_angle(end[2] - heading)) < 1e-9
     # Sampled along the plan, the desired base lies on the planned path and gets ever closer
     # (along the path) to its end.
     t0, t1 = s.segments[0].t0, s.segments[-1].t1
@@ -235,7 +232,7 @@ def test_navigation_succeeds_when_the_base_and_head_reach_the_plan(nav_world, ki
     simulator.AdvanceTo(s.segments[-1].t1 + 0.1)
     s = out(system, context, "state")
     assert s.success and not s.active
-    assert s.result == f"navigation succeeded: base at ({end[0]:.2f}, {end[1]:.2f}) facing the point"
+    assert s.result.text() == f"navigation succeeded: base at ({end[0]:.2f}, {end[1]:.2f}) facing the point"
 
 
 def test_navigation_fails_when_the_base_does_not_follow_the_plan(nav_world, kin):
@@ -250,7 +247,7 @@ def test_navigation_fails_when_the_base_does_not_follow_the_plan(nav_world, kin)
     s = out(system, context, "state")
     assert not s.active and not s.success
     gap = math.hypot(end[0] - START[0], end[1] - START[1])
-    assert s.result == f"navigation failed: base stopped {gap:.2f} m from the planned spot"
+    assert s.result.text() == f"navigation failed: base stopped {gap:.2f} m from the planned spot"
 
 
 def test_navigation_to_an_unreachable_point_fails_and_holds_the_measured_base(nav_world, kin):
@@ -260,7 +257,7 @@ def test_navigation_to_an_unreachable_point_fails_and_holds_the_measured_base(na
     advance(simulator, 0.01)
     s = out(system, context, "state")
     assert s.seq == 1 and not s.active and not s.success
-    assert s.result == "navigation failed: no reachable free spot near the point"
+    assert s.result.text() == "navigation failed: no reachable free spot near the point"
     np.testing.assert_allclose(out(system, context, "base_desired"), [*measured, 0, 0, 0])
 
 
@@ -285,7 +282,7 @@ def test_arm_holds_its_initial_posture_with_open_fingers_before_any_command(kin)
     np.testing.assert_allclose(out(system, context, "gripper_desired"), [FINGER_OPEN, FINGER_OPEN])
     assert out(system, context, "use_robot_state") is True
     s = out(system, context, "state")
-    assert not s.active and s.seq == 0 and s.result == ""
+    assert not s.active and s.seq == 0 and s.result is None
 
 
 def test_arm_starts_a_pick_plan_on_a_new_command_with_the_pre_grasp_above_the_point(kin):
@@ -293,7 +290,7 @@ def test_arm_starts_a_pick_plan_on_a_new_command_with_the_pre_grasp_above_the_po
     system.GetInputPort("command").FixValue(context, ArmCommand(seq=1, kind="pick", p_W=REACHABLE))
     advance(simulator, 0.01)
     s = out(system, context, "state")
-    assert s.seq == 1 and s.kind == "pick" and s.active and s.result == "" and s.index == 0
+    assert s.seq == 1 and s.kind == "pick" and s.active and s.result is None and s.index == 0
     assert [ph.name for ph in s.plan] == ["raise", "pre-grasp", "descend", "close", "lift", "check", "carry"]
     assert s.yaw == pytest.approx(0.0)  # no grasp yaw: the base's
     p = ArmParams()
@@ -331,7 +328,7 @@ def test_arm_plans_a_place_that_releases_the_held_object_just_above_the_surface(
                                                                 grip_above_bottom=grip))
     advance(simulator, 0.01)
     s = out(system, context, "state")
-    assert s.active and s.kind == "place" and s.result == ""
+    assert s.active and s.kind == "place" and s.result is None
     assert [ph.name for ph in s.plan] == ["raise", "pre-place", "lower", "open", "retreat", "stow"]
     release = np.add(REACHABLE, (0, 0, grip + ArmParams().release_clearance))
     by_name = {ph.name: ph for ph in s.plan}
@@ -346,7 +343,7 @@ def test_arm_rejects_a_point_out_of_reach_with_a_failure_text(kin):
     advance(simulator, 0.01)
     s = out(system, context, "state")
     assert s.seq == 1 and not s.active and not s.success
-    assert s.result == "pick failed: the point (1.50, 0.00, 0.90) is out of the arm's reach"
+    assert s.result.text() == "pick failed: the point (1.50, 0.00, 0.90) is out of the arm's reach"
     np.testing.assert_allclose(out(system, context, "arm_desired"), CARRY)
 
 
@@ -356,7 +353,7 @@ def test_arm_refuses_a_place_with_an_empty_gripper(kin):
     advance(simulator, 0.01)
     s = out(system, context, "state")
     assert not s.active and not s.success
-    assert s.result == "place failed: the gripper is empty (the object was dropped)"
+    assert s.result.text() == "place failed: the gripper is empty (the object was dropped)"
 
 
 def test_arm_reports_an_unknown_command_kind(kin):
@@ -364,7 +361,7 @@ def test_arm_reports_an_unknown_command_kind(kin):
     system.GetInputPort("command").FixValue(context, ArmCommand(seq=1, kind="wave", p_W=REACHABLE))
     advance(simulator, 0.01)
     s = out(system, context, "state")
-    assert not s.active and s.result == "arm: unknown command 'wave'"
+    assert not s.active and s.result.text() == "arm: unknown command 'wave'"
 
 
 def _run_pick(kin, finger_gap):
@@ -388,7 +385,7 @@ def _run_pick(kin, finger_gap):
 
 def test_pick_descends_in_a_straight_line_closes_and_succeeds_with_something_between_the_fingers(kin):
     system, context, s, samples = _run_pick(kin, 0.02)
-    assert s.success and s.result == "pick succeeded: holding the object"
+    assert s.success and s.result.text() == "pick succeeded: holding the object"
     assert s.index == len(s.plan)
     names = [n for n, *_ in samples]
     assert [n for k, n in enumerate(names) if k == 0 or n != names[k - 1]] == [
@@ -414,7 +411,7 @@ def test_pick_descends_in_a_straight_line_closes_and_succeeds_with_something_bet
 def test_pick_that_closes_on_nothing_fails_at_the_check_and_stows_open(kin):
     system, context, s, _ = _run_pick(kin, 0.0)
     assert not s.success and not s.active
-    assert s.result == "pick failed: the gripper closed on nothing"
+    assert s.result.text() == "pick failed: the gripper closed on nothing"
     assert s.plan[-1].name == "stow" and s.plan[-1].q_to == CARRY
     np.testing.assert_allclose(out(system, context, "gripper_desired"), [FINGER_OPEN, FINGER_OPEN])
     np.testing.assert_allclose(out(system, context, "arm_desired"), CARRY)

@@ -14,6 +14,7 @@ from models.fetch.robot import FINGERS
 from scenarios.fetch.homes import single_table_episode
 from scenarios.fetch.schema import FetchScenario
 from skills.fetch.types import ArmCommand, NavCommand
+from vlm.fetch.actions import Outcome
 
 
 def make(episode=None):
@@ -65,7 +66,7 @@ def test_navigation_plans_around_the_table_and_stops_facing_the_point():
     st, sim, ctx = make(ep)
     target = (3.5, 2.5, 0.75)  # the far side of the table
     st.diagram.GetInputPort("nav_command").FixValue(ctx, NavCommand(seq=1, p_W=target))
-    ok = run_until(sim, st, ctx, lambda: nav_state(st, ctx).result != "", 40.0)
+    ok = run_until(sim, st, ctx, lambda: nav_state(st, ctx).result is not None, 40.0)
     s = nav_state(st, ctx)
     assert ok and s.success, s.result
     q = robot_q(st, ctx)
@@ -79,7 +80,7 @@ def test_pick_lifts_the_object_with_a_contact_grasp():
     ep = single_table_episode()
     st, sim, ctx = make(ep)
     st.diagram.GetInputPort("arm_command").FixValue(ctx, ArmCommand(seq=1, kind="pick", p_W=grasp_point(ep)))
-    ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).result != "", 25.0)
+    ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).result is not None, 25.0)
     s = arm_state(st, ctx)
     assert ok and s.success, s.result
     p = object_pose(st, ctx, "object_0").translation()
@@ -97,7 +98,7 @@ def test_pick_then_place_puts_the_object_on_the_other_side_of_the_table():
     h = grasp_point(ep)[2] - 0.75
     st.diagram.GetInputPort("arm_command").FixValue(
         ctx, ArmCommand(seq=2, kind="place", p_W=(2.75, 2.25, 0.75), grip_above_bottom=h))
-    ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).seq == 2 and arm_state(st, ctx).result != "", 60.0)
+    ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).seq == 2 and arm_state(st, ctx).result is not None, 60.0)
     assert ok and arm_state(st, ctx).success, arm_state(st, ctx).result
     sim.AdvanceTo(ctx.get_time() + 1.0)
     p = object_pose(st, ctx, "object_0").translation()
@@ -110,9 +111,9 @@ def test_pick_at_an_empty_spot_reports_that_the_gripper_closed_on_nothing():
     ep = single_table_episode()
     st, sim, ctx = make(ep)
     st.diagram.GetInputPort("arm_command").FixValue(ctx, ArmCommand(seq=1, kind="pick", p_W=(2.72, 2.2, 0.80)))
-    assert run_until(sim, st, ctx, lambda: arm_state(st, ctx).result != "", 25.0)
+    assert run_until(sim, st, ctx, lambda: arm_state(st, ctx).result is not None, 25.0)
     s = arm_state(st, ctx)
-    assert not s.success and "nothing" in s.result
+    assert not s.success and s.result.outcome is Outcome.CLOSED_ON_NOTHING
 
 
 def test_pick_out_of_reach_fails_without_moving():
@@ -121,7 +122,7 @@ def test_pick_out_of_reach_fails_without_moving():
     st.diagram.GetInputPort("arm_command").FixValue(ctx, ArmCommand(seq=1, kind="pick", p_W=(3.3, 2.5, 0.8)))
     sim.AdvanceTo(0.2)
     s = arm_state(st, ctx)
-    assert not s.success and "reach" in s.result
+    assert not s.success and s.result.outcome is Outcome.OUT_OF_REACH
 
 
 def test_place_with_an_empty_gripper_reports_the_drop():
@@ -134,7 +135,7 @@ def test_place_with_an_empty_gripper_reports_the_drop():
     st.diagram.GetInputPort("arm_command").FixValue(ctx, ArmCommand(seq=2, kind="place", p_W=(2.75, 2.25, 0.75)))
     sim.AdvanceTo(ctx.get_time() + 0.1)
     s = arm_state(st, ctx)
-    assert s.seq == 2 and not s.success and "empty" in s.result
+    assert s.seq == 2 and not s.success and s.result.outcome is Outcome.GRIPPER_EMPTY
 
 
 # -- perception-driven picks (issue 6: seeds 900052 and 900073) ------------------------------
@@ -164,7 +165,7 @@ def look_at_object(st, sim, ctx, ep):
     o = ep.target_object
     p = (o.x, o.y, ep.home.furniture_named(o.receptacle).height + o.height / 2)
     st.diagram.GetInputPort("nav_command").FixValue(ctx, NavCommand(seq=1, p_W=p))
-    assert run_until(sim, st, ctx, lambda: nav_state(st, ctx).result != "", 20.0)
+    assert run_until(sim, st, ctx, lambda: nav_state(st, ctx).result is not None, 20.0)
     assert nav_state(st, ctx).success, nav_state(st, ctx).result
 
 
@@ -193,7 +194,7 @@ def test_pick_of_a_turned_box_closes_the_fingers_across_its_short_side(yaw_obj):
     assert abs(c_W @ short_W) > math.cos(math.radians(8))
     assert abs(math.remainder(X_WO.rotation().ToRollPitchYaw().yaw_angle() - yaw_obj, math.pi / 2)) < 0.08
     assert min(finger_gaps(st, q)) > 0.015  # 45 mm between the pads
-    ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).result != "", ctx.get_time() + 20.0)
+    ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).result is not None, ctx.get_time() + 20.0)
     assert ok and arm_state(st, ctx).success, arm_state(st, ctx).result
     assert object_pose(st, ctx, "object_0").translation()[2] > 0.75 + 0.2
 
@@ -231,7 +232,7 @@ def test_pick_of_a_sphere_beside_a_headboard_swings_in_above_it_and_holds_it_at_
     assert g.sphere and abs(g.p_WG[2] - (0.556 + 0.037)) < 0.01
     assert g.clear_z is not None and abs(g.clear_z - 0.9) < 0.02  # the headboard's top
     st.diagram.GetInputPort("arm_command").FixValue(ctx, cmd)
-    ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).result != "", ctx.get_time() + 30.0)
+    ok = run_until(sim, st, ctx, lambda: arm_state(st, ctx).result is not None, ctx.get_time() + 30.0)
     s = arm_state(st, ctx)
     assert ok and s.success, s.result
     assert object_pose(st, ctx, "object_0").translation()[2] > 0.9  # carried over the headboard

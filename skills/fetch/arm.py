@@ -1,7 +1,7 @@
 """The Fetch arm's pick and place plans, plain Python: the arm's parameters (ArmParams), the
 phase sequences of a pick and a place (plan_pick, plan_place), the height the swing in
 and out must clear (pre_height), and the IK search that turns an ArmCommand into a plan or
-a failure text (solve_arm_command). systems/fetch/arm.py (FetchArm) executes the plans; the
+a failure outcome (solve_arm_command). systems/fetch/arm.py (FetchArm) executes the plans; the
 kinematic episode generator (skills/fetch/kinematic.py) uses the search's yaw and verdict.
 """
 from __future__ import annotations
@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.fetch.robot import CARRY, FINGER_CLOSED, FINGER_OPEN
-from skills.fetch import outcomes
 from skills.fetch.geometry import yaw_near
 from skills.fetch.types import ArmCommand, ArmPhase
+from vlm.fetch.actions import ActionResult, Outcome
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -111,9 +111,9 @@ def _smooth(tau: float) -> float:
 class ArmSolution:
     # Tool yaw of the top-down orientation [rad] (on failure: the first candidate).
     yaw: float
-    # The phases (empty on failure) and the failure outcome text ("" on success).
+    # The phases (empty on failure) and the failure outcome (None on success).
     plan: tuple[ArmPhase, ...] = ()
-    failure: str = ""
+    failure: ActionResult | None = None
     # The tool target of the descend / lower phase (pick: the grasp point; place: the
     # release point) in W [m].
     target: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -141,13 +141,13 @@ def solve_arm_command(kin, params: ArmParams, cmd: ArmCommand, q, *, finger_gap:
         low_when_lifted = max(cmd.grip_above_bottom, params.fingertip_below_tool)
     elif cmd.kind == "place":
         if finger_gap < params.empty_gap:
-            return ArmSolution(yaw=yaws[0], failure=outcomes.PLACE_GRIPPER_EMPTY)
+            return ArmSolution(yaw=yaws[0], failure=ActionResult(Outcome.GRIPPER_EMPTY))
         target = np.asarray(cmd.p_W, dtype=float) + (0, 0, cmd.grip_above_bottom + params.release_clearance)
         # ... the held object's bottom on the way in, the fingertips on the way out.
         low_below_tool = max(cmd.grip_above_bottom, params.fingertip_below_tool)
         low_when_lifted = params.fingertip_below_tool
     else:
-        return ArmSolution(yaw=yaws[0], failure=f"arm: unknown command {cmd.kind!r}")
+        return ArmSolution(yaw=yaws[0], failure=ActionResult(Outcome.UNKNOWN_ARM_COMMAND, kind=cmd.kind))
     raised = pre_height(params, float(target[2]), cmd.clear_z, low_below_tool)
     nominal = float(target[2] + params.approach_height)
     found = None
@@ -163,7 +163,7 @@ def solve_arm_command(kin, params: ArmParams, cmd: ArmCommand, q, *, finger_gap:
             break
     where = tuple(float(v) for v in target)
     if found is None:
-        return ArmSolution(yaw=yaws[0], failure=outcomes.arm_out_of_reach(cmd.kind, target), target=where)
+        return ArmSolution(yaw=yaws[0], failure=ActionResult.out_of_reach(cmd.kind, target), target=where)
     yaw, pre_z, q_pre = found
     # The lift / retreat: over the obstacle with what hangs under the tool then, if the
     # arm reaches that high; else as high as the pre-pose.

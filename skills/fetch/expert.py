@@ -141,10 +141,8 @@ class ExpertPolicy:
     @staticmethod
     def _last_failed(status, action: str) -> bool:
         """The previous action was `action` and failed (then re-approach instead of repeating)."""
-        if not status.history:
-            return False
-        last = status.history[-1]
-        return f": {action}(" in last and "failed" in last.split("->", 1)[-1]
+        last = status.outcome
+        return last is not None and last.action == action and last.failed
 
     def _spot_or_furniture_box(self, frame, furniture_name):
         label = int(self._plant.GetBodyByName(furniture_name).index())

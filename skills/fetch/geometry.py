@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.angles import wrap_angle
 from vlm.fetch.owmm_schema import box_to_pixels
 
 
@@ -114,14 +115,10 @@ class GraspEstimate:
 GRIPPER_HALF_EXTENT = (0.068, 0.042)
 
 
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 def yaw_near(yaw: float, reference: float) -> float:
     """The grasp yaw equivalent to `yaw` (a two-finger grasp is the same turned by pi) that is
     closest to `reference`, i.e. within pi/2 of it."""
-    return reference + _wrap_pi(2 * (yaw - reference)) / 2
+    return reference + wrap_angle(2 * (yaw - reference)) / 2
 
 
 def closing_yaw(direction_xy) -> float:

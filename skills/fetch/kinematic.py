@@ -4,8 +4,8 @@ one agent action on it, computed with the geometry the ActionDispatcher and the 
 
 `KinematicFetch.apply(action, ego_depth)` does what ActionDispatcher + FetchNavigation +
 FetchArm do, skipping the motion and keeping the end state, and returns the new
-DispatchStatus (outcome and history line from skills/fetch/outcomes.py, so in the
-dispatcher's exact words):
+DispatchStatus (DispatchStatus.finished: the typed outcome of vlm/fetch/actions.py and the
+history line rendered from it, so in the dispatcher's exact words):
 
 - `search_scene_frame(k)`: reference frame k (the robot does not move).
 - `nav_to_point(box)`: the box centre backprojected with the depth and camera pose of the
@@ -32,11 +32,11 @@ dispatcher's exact words):
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
+from common.angles import wrap_angle
 from models.fetch.robot import (
     ARM8,
     CARRY,
@@ -46,7 +46,6 @@ from models.fetch.robot import (
     tool_rotation,
 )
 from scenarios.fetch.homes import Episode
-from skills.fetch import outcomes
 from skills.fetch.arm import ArmParams, solve_arm_command
 from skills.fetch.geometry import (
     Intrinsics,
@@ -59,7 +58,7 @@ from skills.fetch.geometry import (
 from skills.fetch.navigation import GridPlanner, NavParams
 from skills.fetch.pose_graph import PoseGraph
 from skills.fetch.types import AgentAction, ArmCommand, DispatchStatus
-from vlm.fetch.owmm_schema import ParseError
+from vlm.fetch.actions import ActionResult, Outcome, describe, precondition
 
 # A grasp holds the object when the grasp point is within the object's half-width along
 # the fingers' closing axis plus this [m] ...
@@ -90,10 +89,6 @@ def object_extent(obj) -> tuple[float, float, float]:
     if obj.shape == "cylinder":
         return (obj.size[0], obj.size[0], obj.size[1] / 2)
     return (obj.size[0],) * 3
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class KinematicFetch:
@@ -142,28 +137,21 @@ class KinematicFetch:
         return (float(self.q[qi["base_x_joint"]]), float(self.q[qi["base_y_joint"]]), float(self.q[qi["base_yaw_joint"]]))
 
     # -- actions --------------------------------------------------------------------------
-    def _finish(self, seq: int, text: str, key: tuple, outcome: str, **changes) -> DispatchStatus:
-        s = self.status
-        self.status = replace(s, seq=seq, busy=False, outcome=outcome,
-                              history=s.history + (outcomes.history_line(seq, text, outcome),),
-                              keys=s.keys + (key,), **changes)
+    def _finish(self, seq: int, text: str, key: tuple, result: ActionResult, **changes) -> DispatchStatus:
+        self.status = self.status.finished(seq, text, key, result, **changes)
         return self.status
 
     def apply(self, action: AgentAction, ego_depth: np.ndarray) -> DispatchStatus:
         """Runs `action` (seq = the status's seq + 1) from the current state; `ego_depth` is
         the head camera's depth in this state. Returns (and keeps) the new status."""
-        text = outcomes.describe(action)
         p = action.parsed
-        status = self.status
-        if p is None or isinstance(p, ParseError):
-            msg = p.message if p is not None else outcomes.NOTHING_TO_PARSE
-            key = p.key() if p is not None else ("invalid", "none")
-            return self._finish(action.seq, text, key, msg, reference_frame=status.reference_frame)
-        key = p.key()
+        text = describe(p)
+        key = p.key() if p is not None else ("invalid", "none")
+        refused = precondition(p, holding=self.status.holding, has_frame=lambda k: self._graph.frame(k) is not None)
+        if refused is not None:
+            return self._finish(action.seq, text, key, refused)
         if p.action == "search_scene_frame":
-            if self._graph.frame(p.frame) is None:
-                return self._finish(action.seq, text, key, outcomes.no_scene_frame(p.frame))
-            return self._finish(action.seq, text, key, outcomes.retrieved_frame(p.frame), reference_frame=p.frame)
+            return self._finish(action.seq, text, key, ActionResult(Outcome.RETRIEVED_FRAME, frame=p.frame))
         if p.action == "nav_to_point":
             return self._navigate(action.seq, text, key, p.box, ego_depth)
         if p.action == "pick":
@@ -174,25 +162,26 @@ class KinematicFetch:
         status = self.status
         frame = self._graph.frame(status.reference_frame) if status.reference_frame else None
         if frame is not None:
-            X_WC, depth, where = frame.X_WC, frame.depth, outcomes.scene_frame_name(frame.index)
+            X_WC, depth = frame.X_WC, frame.depth
         else:
-            X_WC, depth, where = self.X_WC(), ego_depth, outcomes.CURRENT_VIEW
+            X_WC, depth = self.X_WC(), ego_depth
         point = box_centre_point(self._K, X_WC, depth, box)
         if point is None:
-            return self._finish(seq, text, key, outcomes.nav_no_depth(where), reference_frame=0)
+            return self._finish(seq, text, key,
+                                ActionResult(Outcome.NAV_NO_DEPTH, frame=frame.index if frame is not None else 0))
         x, y, yaw = self.base()
         end = self._planner.goal_point((x, y), point, max_goal_distance=self._nav.max_goal_distance)
         if end is None:
-            return self._finish(seq, text, key, outcomes.NAV_NO_SPOT, reference_frame=0)
+            return self._finish(seq, text, key, ActionResult(Outcome.NAV_NO_SPOT))
         d = np.asarray(point[:2]) - end
         facing = np.linalg.norm(d) > 0.05
-        final_yaw = _wrap(math.atan2(d[1], d[0])) if facing else yaw
+        final_yaw = wrap_angle(math.atan2(d[1], d[0])) if facing else yaw
         qi = self._qi
         torso = float(self.q[qi["torso_lift_joint"]])
         head = head_look_at(end, final_yaw, torso, point) if facing else (0.0, self._nav.driving_tilt)
         self.q[qi["base_x_joint"]], self.q[qi["base_y_joint"]], self.q[qi["base_yaw_joint"]] = end[0], end[1], final_yaw
         self.q[qi["head_pan_joint"]], self.q[qi["head_tilt_joint"]] = head
-        return self._finish(seq, text, key, outcomes.nav_succeeded(end[0], end[1]), reference_frame=0)
+        return self._finish(seq, text, key, ActionResult.nav_succeeded(end[0], end[1]))
 
     def _finger_gap(self) -> float:
         return min(float(self.q[self._qi[n]]) for n in FINGERS)
@@ -204,17 +193,14 @@ class KinematicFetch:
             self.q[self._qi[n]] = fingers
 
     def _pick(self, seq, text, key, box, ego_depth) -> DispatchStatus:
-        status = self.status
-        if status.holding:
-            return self._finish(seq, text, key, outcomes.PICK_ALREADY_HOLDING)
         x, y, yaw = self.base()
         g = estimate_grasp(self._K, self.X_WC(), ego_depth, box, base_yaw=yaw, robot_xy=(x, y))
         if g is None:
-            return self._finish(seq, text, key, outcomes.PICK_NOTHING_STANDS_OUT)
+            return self._finish(seq, text, key, ActionResult(Outcome.NOTHING_STANDS_OUT))
         grip = g.p_WG[2] - g.surface_z
         cmd = ArmCommand(seq=seq, kind="pick", p_W=g.p_WG, yaw=g.yaw, clear_z=g.clear_z, grip_above_bottom=grip)
         sol = solve_arm_command(self._kin, self._arm, cmd, self.q, finger_gap=self._finger_gap())
-        if sol.failure:
+        if sol.failure is not None:
             return self._finish(seq, text, key, sol.failure)
         X_WT = RigidTransform(tool_rotation(sol.yaw), np.asarray(sol.target))
         X_TO = X_WT.inverse().multiply(self.X_WO)
@@ -226,10 +212,10 @@ class KinematicFetch:
                    and -h <= -p[0] <= h)  # the tool point between the object's bottom and top
         if not between:
             self._set_arm(CARRY, FINGER_OPEN)
-            return self._finish(seq, text, key, outcomes.PICK_CLOSED_ON_NOTHING, holding=False, grip_above_bottom=0.0)
+            return self._finish(seq, text, key, ActionResult(Outcome.CLOSED_ON_NOTHING), grip_above_bottom=0.0)
         self.X_TO = RigidTransform(X_TO.rotation(), [p[0], 0.0, p[2]])  # centred between the fingers
         self._set_arm(CARRY, min(FINGER_OPEN, half_closing))
-        return self._finish(seq, text, key, outcomes.PICK_SUCCEEDED, holding=True, grip_above_bottom=grip)
+        return self._finish(seq, text, key, ActionResult(Outcome.PICKED), grip_above_bottom=grip)
 
     def _half_along(self, X_TO: RigidTransform, *, axis: int) -> float:
         """The object's half-extent along a tool axis (its box's support in that direction)."""
@@ -238,19 +224,16 @@ class KinematicFetch:
 
     def _place(self, seq, text, key, box, ego_depth) -> DispatchStatus:
         status = self.status
-        if not status.holding:
-            return self._finish(seq, text, key, outcomes.PLACE_NOT_HOLDING)
         X_WC = self.X_WC()
         pt = estimate_place(self._K, X_WC, ego_depth, box)
         if pt is None:
-            return self._finish(seq, text, key, outcomes.PLACE_NO_DEPTH)
+            return self._finish(seq, text, key, ActionResult(Outcome.NO_DEPTH))
         x, y, _ = self.base()
         clear_z = obstacle_height(self._K, X_WC, ego_depth, pt, robot_xy=(x, y))
         cmd = ArmCommand(seq=seq, kind="place", p_W=pt, grip_above_bottom=status.grip_above_bottom, clear_z=clear_z)
         sol = solve_arm_command(self._kin, self._arm, cmd, self.q, finger_gap=self._finger_gap())
-        if sol.failure:
-            dropped = outcomes.PLACE_GRIPPER_EMPTY == sol.failure
-            return self._finish(seq, text, key, sol.failure, holding=status.holding and not dropped, placed=False)
+        if sol.failure is not None:
+            return self._finish(seq, text, key, sol.failure)
         X_WO = RigidTransform(tool_rotation(sol.yaw), np.asarray(sol.target)).multiply(self.X_TO)
         # Released: the object settles with its bottom on the estimated surface.
         p = X_WO.translation()
@@ -260,7 +243,7 @@ class KinematicFetch:
         self._set_arm(CARRY, FINGER_OPEN)
         goal = self.episode.home.furniture_named(self.episode.goal_receptacle)
         self.placed_on_goal = bool(goal.on_surface(p) and abs(pt[2] - goal.height) <= 0.03)
-        return self._finish(seq, text, key, outcomes.PLACE_SUCCEEDED, holding=False, placed=True)
+        return self._finish(seq, text, key, ActionResult(Outcome.PLACED))
 
     def _half_along_world(self, X_WO: RigidTransform) -> float:
         R = X_WO.rotation().matrix()

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 
+from common.angles import wrap_angle
 from scenarios.fetch.homes import OccupancyGrid
 from skills.fetch.types import BaseSegment
 
@@ -248,10 +249,6 @@ class GridPlanner:
 
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
 
 def make_segments(t0: float, start_pose, waypoints, final_yaw: float, p: NavParams) -> tuple[BaseSegment, ...]:
     """Turn-then-drive segments through the waypoints, then a final turn."""
@@ -263,7 +260,7 @@ def make_segments(t0: float, start_pose, waypoints, final_yaw: float, p: NavPara
         dist = math.hypot(dx, dy)
         if dist < 1e-3:
             continue
-        heading = yaw + _wrap(math.atan2(dy, dx) - yaw)
+        heading = yaw + wrap_angle(math.atan2(dy, dx) - yaw)
         dt = max(0.2, 1.5 * abs(heading - yaw) / p.yaw_rate)
         segs.append(BaseSegment(t0=t, t1=t + dt, start=(x, y, yaw), end=(x, y, heading)))
         t += dt
@@ -271,7 +268,7 @@ def make_segments(t0: float, start_pose, waypoints, final_yaw: float, p: NavPara
         segs.append(BaseSegment(t0=t, t1=t + dt, start=(x, y, heading), end=(float(w[0]), float(w[1]), heading)))
         t += dt
         x, y, yaw = float(w[0]), float(w[1]), heading
-    target_yaw = yaw + _wrap(final_yaw - yaw)
+    target_yaw = yaw + wrap_angle(final_yaw - yaw)
     dt = max(0.2, 1.5 * abs(target_yaw - yaw) / p.yaw_rate)
     segs.append(BaseSegment(t0=t, t1=t + dt, start=(x, y, yaw), end=(x, y, target_yaw)))
     return tuple(segs)

@@ -1,12 +1,13 @@
 """Small frozen values that travel between the Fetch systems (kept in abstract state).
 
 Drake deep-copies abstract state when it clones a context, so these stay small and
-immutable: tuples of floats and short strings, no images.
+immutable: tuples of floats, short strings and ActionResults (vlm/fetch/actions.py), no images.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
+from vlm.fetch.actions import ActionResult, history_line
 from vlm.fetch.owmm_schema import ParsedAction, ParseError
 
 
@@ -48,9 +49,10 @@ class DispatchStatus(Immutable):
     seq: int = 0
     # True while a skill runs.
     busy: bool = False
-    # Outcome text of the last action, one line.
-    outcome: str = ""
-    # Outcomes of all finished actions, oldest first (the agent's text history).
+    # The last finished action's outcome (None before the first).
+    outcome: ActionResult | None = None
+    # History lines of all finished actions, oldest first (the agent's text history,
+    # rendered from their outcomes: vlm/fetch/actions.history_line).
     history: tuple[str, ...] = ()
     # Keys (action, frame, box) of the finished actions, oldest first.
     keys: tuple[tuple, ...] = ()
@@ -62,6 +64,17 @@ class DispatchStatus(Immutable):
     grip_above_bottom: float = 0.0
     # True once a place released the object (the episode's final action).
     placed: bool = False
+
+    def finished(self, seq: int, action_text: str, key: tuple, result: ActionResult, **changes) -> DispatchStatus:
+        """The status once action `seq` (`action_text` from vlm/fetch/actions.describe, `key`
+        its ParsedAction / ParseError key) ended with `result`: its history line, and the
+        holding / placed / reference-frame changes the outcome means, unless `changes` sets
+        them (or other fields)."""
+        changes = {"holding": result.holding_after(self.holding), "placed": self.placed or result.placed,
+                   "reference_frame": result.reference_after(self.reference_frame), **changes}
+        return replace(self, seq=seq, busy=False, outcome=result,
+                       history=self.history + (history_line(seq, action_text, result),),
+                       keys=self.keys + (key,), **changes)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -96,8 +109,8 @@ class NavState(Immutable):
     head_driving: tuple[float, float] = (0.0, 0.6)
     # True while executing; False when idle.
     active: bool = False
-    # Final result for `seq`: "" while running, else the outcome text.
-    result: str = ""
+    # Final outcome for `seq`: None while running.
+    result: ActionResult | None = None
     success: bool = False
 
 
@@ -158,8 +171,8 @@ class ArmState(Immutable):
     gripper_from: float = 0.05
     # True while running.
     active: bool = False
-    # Outcome for `seq` ("" while running) and success flag.
-    result: str = ""
+    # Outcome for `seq` (None while running) and success flag.
+    result: ActionResult | None = None
     success: bool = False
 
 

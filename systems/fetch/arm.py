@@ -31,9 +31,9 @@ from models.fetch.robot import (
     FetchKinematics,
     tool_rotation,
 )
-from skills.fetch import outcomes
 from skills.fetch.arm import ArmParams, _smooth, solve_arm_command
 from skills.fetch.types import ArmCommand, ArmPhase, ArmState
+from vlm.fetch.actions import ActionResult, Outcome
 
 
 class FetchArm(LeafSystem):
@@ -126,7 +126,7 @@ class FetchArm(LeafSystem):
     def _start(self, cmd: ArmCommand, x, t, s: ArmState, context) -> ArmState:
         q = x[:self._nq]
         sol = solve_arm_command(self._kin, self._p, cmd, q, finger_gap=min(float(x[i]) for i in self._if))
-        base = replace(s, seq=cmd.seq, kind=cmd.kind, yaw=sol.yaw, result="", success=False)
+        base = replace(s, seq=cmd.seq, kind=cmd.kind, yaw=sol.yaw, result=None, success=False)
         if sol.failure:
             return replace(base, active=False, result=sol.failure)
         s = replace(base, plan=sol.plan, index=0, active=True)
@@ -157,7 +157,7 @@ class FetchArm(LeafSystem):
             if min(gaps) < self._p.empty_gap:
                 # Nothing held: open, go back to the tuck and report.
                 fail = (ArmPhase(kind="joint", name="stow", q_to=CARRY, gripper=FINGER_OPEN),)
-                s = replace(s, plan=s.plan[:s.index + 1] + fail, result=outcomes.PICK_CLOSED_ON_NOTHING,
+                s = replace(s, plan=s.plan[:s.index + 1] + fail, result=ActionResult(Outcome.CLOSED_ON_NOTHING),
                             success=False)
         if t - s.t_phase < ph.duration:
             return s
@@ -172,12 +172,12 @@ class FetchArm(LeafSystem):
         return self._enter(s, s.index + 1, x, t, context)
 
     def _finish(self, s: ArmState, x) -> ArmState:
-        if s.result:  # a failure message was set on the way
+        if s.result is not None:  # a failure was reported on the way
             return replace(s, index=len(s.plan), active=False)
         if s.kind == "pick":
-            msg = outcomes.PICK_SUCCEEDED
+            msg = ActionResult(Outcome.PICKED)
         else:
-            msg = outcomes.PLACE_SUCCEEDED
+            msg = ActionResult(Outcome.PLACED)
         return replace(s, index=len(s.plan), active=False, result=msg, success=True)
 
     # -- outputs --------------------------------------------------------------------------

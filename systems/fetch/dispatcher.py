@@ -1,4 +1,5 @@
-"""The ActionDispatcher: runs one agent action at a time and reports its outcome as text.
+"""The ActionDispatcher: runs one agent action at a time and reports its typed outcome and the
+history line rendered from it (vlm/fetch/actions.py: preconditions, outcomes, texts).
 
 - `search_scene_frame(k)`: retrieves pose-graph frame k; the next `nav_to_point` box refers
   to that frame's image (OWMM-Agent's convention). The robot does not move.
@@ -22,7 +23,6 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
 from models.fetch.robot import FetchKinematics
-from skills.fetch import outcomes
 from skills.fetch.geometry import (
     Intrinsics,
     box_centre_point,
@@ -30,7 +30,6 @@ from skills.fetch.geometry import (
     estimate_place,
     obstacle_height,
 )
-from skills.fetch.outcomes import describe
 from skills.fetch.pose_graph import PoseGraph
 from skills.fetch.types import (
     AgentAction,
@@ -41,7 +40,7 @@ from skills.fetch.types import (
     NavCommand,
     NavState,
 )
-from vlm.fetch.owmm_schema import ParseError
+from vlm.fetch.actions import ActionResult, Outcome, describe, precondition
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -143,11 +142,9 @@ class ActionDispatcher(LeafSystem):
         return EventStatus.Succeeded()
 
     # -- starting an action ---------------------------------------------------------------
-    def _finish(self, state, status: DispatchStatus, action_seq: int, text: str, key: tuple, outcome: str, **changes):
-        line = outcomes.history_line(action_seq, text, outcome)
-        new = replace(status, seq=action_seq, busy=False, outcome=outcome, history=status.history + (line,),
-                      keys=status.keys + (key,), **changes)
-        state.get_mutable_abstract_state(self._status).set_value(new)
+    def _finish(self, state, status: DispatchStatus, action_seq: int, text: str, key: tuple, result: ActionResult,
+                **changes):
+        state.get_mutable_abstract_state(self._status).set_value(status.finished(action_seq, text, key, result, **changes))
         state.get_mutable_abstract_state(self._active).set_value(_Active())
 
     def _base_xy(self, context) -> tuple[float, float]:
@@ -165,49 +162,38 @@ class ActionDispatcher(LeafSystem):
         return X_WC, depth
 
     def _start(self, context, state, status: DispatchStatus, action: AgentAction):
-        text = describe(action)
         p = action.parsed
-        if p is None or isinstance(p, ParseError):
-            msg = p.message if p is not None else outcomes.NOTHING_TO_PARSE
-            key = p.key() if p is not None else ("invalid", "none")
-            self._finish(state, status, action.seq, text, key, msg, reference_frame=status.reference_frame)
+        text = describe(p)
+        graph = self._graph_of(context)
+        refused = precondition(p, holding=status.holding, has_frame=lambda k: graph.frame(k) is not None)
+        key = p.key() if p is not None else ("invalid", "none")
+        if refused is not None:
+            self._finish(state, status, action.seq, text, key, refused)
             return
-        key = p.key()
         if p.action == "search_scene_frame":
-            frame = self._graph_of(context).frame(p.frame)
-            if frame is None:
-                self._finish(state, status, action.seq, text, key, outcomes.no_scene_frame(p.frame))
-                return
-            self._finish(state, status, action.seq, text, key,
-                         outcomes.retrieved_frame(p.frame),
-                         reference_frame=p.frame)
+            self._finish(state, status, action.seq, text, key, ActionResult(Outcome.RETRIEVED_FRAME, frame=p.frame))
             return
         if p.action == "nav_to_point":
-            frame = self._graph_of(context).frame(status.reference_frame) if status.reference_frame else None
+            frame = graph.frame(status.reference_frame) if status.reference_frame else None
             if frame is not None:
-                X_WC, depth, where = frame.X_WC, frame.depth, outcomes.scene_frame_name(frame.index)
+                X_WC, depth = frame.X_WC, frame.depth
             else:
                 X_WC, depth = self._ego(context)
-                where = outcomes.CURRENT_VIEW
             point = box_centre_point(self._K, X_WC, depth, p.box)
             if point is None:
                 self._finish(state, status, action.seq, text, key,
-                             outcomes.nav_no_depth(where), reference_frame=0)
+                             ActionResult(Outcome.NAV_NO_DEPTH, frame=frame.index if frame is not None else 0))
                 return
             cmd = NavCommand(seq=action.seq, p_W=tuple(float(v) for v in point))
             state.get_mutable_abstract_state(self._nav).set_value(cmd)
             self._begin(state, status, _Active(seq=action.seq, kind="nav", text=text), reference_frame=0)
             return
         if p.action == "pick":
-            if status.holding:
-                self._finish(state, status, action.seq, text, key, outcomes.PICK_ALREADY_HOLDING)
-                return
             X_WC, depth = self._ego(context)
             g = estimate_grasp(self._K, X_WC, depth, p.box, base_yaw=self._base_yaw(context),
                                robot_xy=self._base_xy(context))
             if g is None:
-                self._finish(state, status, action.seq, text, key,
-                             outcomes.PICK_NOTHING_STANDS_OUT)
+                self._finish(state, status, action.seq, text, key, ActionResult(Outcome.NOTHING_STANDS_OUT))
                 return
             cmd = ArmCommand(seq=action.seq, kind="pick", p_W=g.p_WG, yaw=g.yaw, clear_z=g.clear_z,
                              grip_above_bottom=g.p_WG[2] - g.surface_z)
@@ -216,13 +202,10 @@ class ActionDispatcher(LeafSystem):
                                                grip_above_bottom=g.p_WG[2] - g.surface_z))
             return
         if p.action == "place":
-            if not status.holding:
-                self._finish(state, status, action.seq, text, key, outcomes.PLACE_NOT_HOLDING)
-                return
             X_WC, depth = self._ego(context)
             pt = estimate_place(self._K, X_WC, depth, p.box)
             if pt is None:
-                self._finish(state, status, action.seq, text, key, outcomes.PLACE_NO_DEPTH)
+                self._finish(state, status, action.seq, text, key, ActionResult(Outcome.NO_DEPTH))
                 return
             clear_z = obstacle_height(self._K, X_WC, depth, pt, robot_xy=self._base_xy(context))
             cmd = ArmCommand(seq=action.seq, kind="place", p_W=pt, grip_above_bottom=status.grip_above_bottom,
@@ -241,16 +224,14 @@ class ActionDispatcher(LeafSystem):
         key = action.parsed.key() if action.parsed is not None else ("invalid",)
         if active.kind == "nav":
             s: NavState = self._nav_state.Eval(context)
-            if s.seq == active.seq and not s.active and s.result:
+            if s.seq == active.seq and not s.active and s.result is not None:
                 self._finish(state, status, active.seq, active.text, key, s.result)
             return
         s: ArmState = self._arm_state.Eval(context)
-        if s.seq != active.seq or s.active or not s.result:
+        if s.seq != active.seq or s.active or s.result is None:
             return
         if active.kind == "pick":
-            self._finish(state, status, active.seq, active.text, key, s.result, holding=s.success,
+            self._finish(state, status, active.seq, active.text, key, s.result,
                          grip_above_bottom=active.grip_above_bottom if s.success else 0.0)
         else:
-            dropped = "gripper is empty" in s.result
-            self._finish(state, status, active.seq, active.text, key, s.result,
-                         holding=not s.success and status.holding and not dropped, placed=s.success)
+            self._finish(state, status, active.seq, active.text, key, s.result)

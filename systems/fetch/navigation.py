@@ -11,17 +11,17 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
+from common.angles import wrap_angle
 from models.fetch.robot import BASE, HEAD, JOINTS
-from skills.fetch import outcomes
 from skills.fetch.geometry import head_look_at
 from skills.fetch.navigation import (
     GridPlanner,
     NavParams,
-    _wrap,
     evaluate_segments,
     make_segments,
 )
 from skills.fetch.types import NavCommand, NavState
+from vlm.fetch.actions import ActionResult, Outcome
 
 
 class FetchNavigation(LeafSystem):
@@ -103,7 +103,7 @@ class FetchNavigation(LeafSystem):
         pts = self._planner.plan(q[:2], target, max_goal_distance=self._p.max_goal_distance)
         if pts is None:
             return replace(s, seq=cmd.seq, segments=(), hold=tuple(q), active=False,
-                           result=outcomes.NAV_NO_SPOT, success=False)
+                           result=ActionResult(Outcome.NAV_NO_SPOT), success=False)
         end = pts[-1]
         d = target[:2] - end
         final_yaw = math.atan2(d[1], d[0]) if np.linalg.norm(d) > 0.05 else q[2]
@@ -112,7 +112,7 @@ class FetchNavigation(LeafSystem):
         head_final = head_look_at(end, final_yaw, torso, target) if np.linalg.norm(d) > 0.05 \
             else (0.0, self._p.driving_tilt)
         return replace(s, seq=cmd.seq, segments=segs, hold=tuple(segs[-1].end), active=True,
-                       head_final=head_final, result="", success=False)
+                       head_final=head_final, result=None, success=False)
 
     def _check(self, s: NavState, x, t: float) -> NavState:
         end = s.segments[-1]
@@ -120,15 +120,15 @@ class FetchNavigation(LeafSystem):
             return s
         q = self._base_q(x)
         err_p = math.hypot(q[0] - end.end[0], q[1] - end.end[1])
-        err_yaw = abs(_wrap(q[2] - end.end[2]))
+        err_yaw = abs(wrap_angle(q[2] - end.end[2]))
         head = np.array([x[self._iq["head_pan_joint"]], x[self._iq["head_tilt_joint"]]])
         err_head = float(np.max(np.abs(head - np.asarray(s.head_final))))
         if err_p < self._p.tol_position and err_yaw < self._p.tol_yaw and err_head < self._p.tol_head:
             return replace(s, active=False, success=True,
-                           result=outcomes.nav_succeeded(q[0], q[1]))
+                           result=ActionResult.nav_succeeded(q[0], q[1]))
         if t > end.t1 + self._p.settle_timeout:
             return replace(s, active=False, success=False,
-                           result=outcomes.nav_stopped(err_p))
+                           result=ActionResult.nav_stopped(err_p))
         return s
 
     def _calc_base(self, context, output: BasicVector):

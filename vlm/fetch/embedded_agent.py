@@ -7,7 +7,7 @@ writes OWMM-Agent's JSON reply.
     MiniLM (frozen, 384-d, cached per string) of: the instruction, the history line
         (Observation.history_text(), boxes and metric numbers replaced by words), the object phrase and the current target receptacle
         (parsed from the instruction; the goal once the robot holds the object)
-        ‖ 9 history features parsed from the outcomes ─► MLP ─► t (128)
+        ‖ 9 history features of the outcomes (vlm/fetch/actions.read_line) ─► MLP ─► t (128)
     action head:  t-conditioned attention pooling of the ego view's F3 ‖ t ‖ features ─► 4 logits
     frame head:   the same pooling (own weights) on each scene frame's F3 ‖ t ─► one score per
                   frame (MLP + a bilinear match with the target phrase's embedding); a pointer:
@@ -41,6 +41,7 @@ import numpy as np
 
 from common.errors import UserError
 from common.paths import REPO
+from vlm.fetch.actions import ACTIONS, INVALID, read_line
 from vlm.fetch.dataset import IMAGE_SIZE, agent_image
 
 WEIGHTS = REPO / "models" / "fetch" / "owmm_embedded.safetensors"
@@ -48,10 +49,9 @@ CARD = REPO / "models" / "fetch" / "OWMM_MODEL_CARD.md"
 FORMAT = "owmm-embedded-agent/1"
 TRAIN_HINT = ("train them with `python app.py train-agent --data DIR [DIR ...] --val DIR "
               "[--out FILE]` (datasets from `python app.py dataset fetch`)")
-ACTIONS = ("search_scene_frame", "nav_to_point", "pick", "place")
 TEXT_DIM = 384
 N_TEXT = 4  # instruction, history, object phrase, target receptacle phrase
-HISTORY_KINDS = ("none", "search_scene_frame", "nav_to_point", "pick", "place", "invalid")
+HISTORY_KINDS = ("none", *ACTIONS, INVALID)
 N_HIST = 3 + len(HISTORY_KINDS)  # reference is a frame, holding, last failed, last kind one-hot
 
 ARCH = {"widths": [32, 64, 96], "text_dim": TEXT_DIM, "n_text": N_TEXT, "hist_feats": N_HIST,
@@ -96,44 +96,39 @@ def parse_instruction(text: str) -> dict:
     return dict(FALLBACK_NAMES)
 
 
-_RETRIEVED_RE = re.compile(r"retrieved scene frame (\d+)")
-_KIND_RE = re.compile(r"^\s*Step \d+:\s*([a-z_]+)")
-
-
 def _lines(outcomes) -> list[str]:
     return [outcomes] if isinstance(outcomes, str) else [str(o) for o in outcomes]
 
 
-def _kind(line: str) -> str:
-    m = _KIND_RE.match(line)
-    if m is None:
-        return "invalid" if "invalid reply" in line else "none"
-    return m.group(1) if m.group(1) in ACTIONS else "invalid"
+def _results(outcomes) -> list:
+    """The typed outcome of each history line (vlm/fetch/actions.read_line; None for a line
+    the dispatcher did not write)."""
+    return [read_line(line) for line in _lines(outcomes)]
+
+
+def _kind(result) -> str:
+    """The HISTORY_KINDS entry of one line's outcome."""
+    return "none" if result is None else result.action
 
 
 def reference_image(outcomes, num_frames: int = 8) -> int:
     """The image a nav_to_point box refers to: k (Image-k) when frame k was retrieved and no
     nav_to_point ran since, else 0 (the head view). `outcomes`: the outcome lines, oldest
     first ("Step k: ACTION -> OUTCOME"), or one history string."""
-    for line in reversed(_lines(outcomes)):
-        m = _RETRIEVED_RE.search(line)
-        if m:
-            k = int(m.group(1))
-            return k if 1 <= k <= num_frames else 0
-        if _kind(line) == "nav_to_point":
-            return 0
-    return 0
+    ref = 0
+    for r in _results(outcomes):
+        if r is not None:
+            ref = r.reference_after(ref)
+    return ref if 1 <= ref <= num_frames else 0
 
 
 def holding(outcomes) -> bool:
     """Whether the outcomes say the robot holds the object (a pick succeeded, no place or
     drop since)."""
     held = False
-    for line in _lines(outcomes):
-        if "pick succeeded" in line:
-            held = True
-        elif "place succeeded" in line or "gripper is empty" in line:
-            held = False
+    for r in _results(outcomes):
+        if r is not None:
+            held = r.holding_after(held)
     return held
 
 
@@ -141,13 +136,12 @@ def history_features(outcomes, num_frames: int = 8) -> np.ndarray:
     """(N_HIST,) float32: reference is a scene frame, holding, the last action failed, the
     last action's kind (one-hot over HISTORY_KINDS)."""
     lines = _lines(outcomes)
-    last = lines[-1] if lines else ""
-    kind = _kind(last) if lines else "none"
+    last = read_line(lines[-1]) if lines else None
     out = np.zeros(N_HIST, np.float32)
     out[0] = reference_image(lines, num_frames) > 0
     out[1] = holding(lines)
-    out[2] = "failed" in last.split("->", 1)[-1] or kind == "invalid"
-    out[3 + HISTORY_KINDS.index(kind)] = 1.0
+    out[2] = last is not None and last.failed
+    out[3 + HISTORY_KINDS.index(_kind(last))] = 1.0
     return out
 
 
