@@ -134,13 +134,13 @@ def test_the_goal_point_is_where_the_planned_path_ends():
 
 
 def test_the_render_world_renders_the_stations_scene_frames(episode0, scenario):
-    from diagrams.fetch.station import FetchStation
+    from diagrams.fetch.station import build_fetch_station
 
     ep = episode0.episode
     grid = OccupancyGrid(home=ep.home)
     specs = sample_frame_specs(ep, grid, choose_place_spot(ep, grid))
     specs = [s for s in specs if s.kind == "start_receptacle"] + [s for s in specs if s.kind == "random"][:1]
-    station = render_pose_graph(FetchStation(episode=ep, scenario=scenario), specs, kinematics=shared_kinematics())
+    station = render_pose_graph(build_fetch_station(episode=ep, scenario=scenario), specs, kinematics=shared_kinematics())
     renderer = KinematicRenderer(episode=ep, scenario=scenario, kinematics=shared_kinematics())
     mine = renderer.scene_frames(specs)
     for a, b in zip(station.frames, mine.frames):

@@ -8,7 +8,7 @@ from pydrake.systems.framework import PortDataType
 from pydrake.systems.sensors import CameraConfig
 
 from diagrams.fetch.pipeline import build_fetch_pipeline
-from diagrams.fetch.station import INPUTS, OUTPUTS, FetchStation
+from diagrams.fetch.station import INPUTS, OUTPUTS, build_fetch_station
 from scenarios.fetch.homes import single_table_episode
 from scenarios.fetch.schema import FetchScenario
 from vlm.fetch.observation import ReplayPolicy
@@ -22,7 +22,7 @@ def small_scenario():
 
 @pytest.fixture(scope="module")
 def station():
-    return FetchStation(episode=single_table_episode(), scenario=small_scenario())
+    return build_fetch_station(episode=single_table_episode(), scenario=small_scenario())
 
 
 def names(ports):
@@ -30,9 +30,9 @@ def names(ports):
 
 
 def test_the_station_exports_the_ports_the_pipeline_uses(station):
-    assert station.get_name() == "fetch_station"
-    assert names(station.get_input_port(i) for i in range(station.num_input_ports())) == list(INPUTS)
-    assert names(station.get_output_port(i) for i in range(station.num_output_ports())) == list(OUTPUTS)
+    assert station.diagram.get_name() == "fetch_station"
+    assert names(station.diagram.get_input_port(i) for i in range(station.diagram.num_input_ports())) == list(INPUTS)
+    assert names(station.diagram.get_output_port(i) for i in range(station.diagram.num_output_ports())) == list(OUTPUTS)
     assert set(INPUTS) == {"fetch_desired_state"}
     assert {"fetch_state", "world_state", "head_camera_color_image", "head_camera_depth_image",
             "head_camera_label_image", "body_poses", "contact_results", "query_object"} <= set(OUTPUTS)
@@ -40,26 +40,26 @@ def test_the_station_exports_the_ports_the_pipeline_uses(station):
 
 def test_the_station_port_sizes_come_from_the_plant(station):
     plant, fetch = station.plant, station.fetch
-    assert station.GetInputPort("fetch_desired_state").size() == plant.get_desired_state_input_port(fetch).size()
-    assert station.GetOutputPort("fetch_state").size() == plant.num_multibody_states(fetch) == station.fetch_state_size
-    assert station.GetOutputPort("world_state").size() == plant.num_multibody_states() == station.world_state_size
+    assert station.diagram.GetInputPort("fetch_desired_state").size() == plant.get_desired_state_input_port(fetch).size()
+    assert station.diagram.GetOutputPort("fetch_state").size() == plant.num_multibody_states(fetch) == station.fetch_state_size
+    assert station.diagram.GetOutputPort("world_state").size() == plant.num_multibody_states() == station.world_state_size
     assert station.fetch_nq == plant.num_positions(fetch)
     assert station.fetch_num_actuators == plant.get_actuation_input_port(fetch).size()
     for name in ("head_camera_color_image", "head_camera_depth_image", "head_camera_label_image", "body_poses",
                  "contact_results", "query_object"):
-        assert station.GetOutputPort(name).get_data_type() == PortDataType.kAbstractValued
+        assert station.diagram.GetOutputPort(name).get_data_type() == PortDataType.kAbstractValued
 
 
 def test_the_head_camera_is_drakes_camera_config_applied(station):
     assert isinstance(station.scenario.camera, CameraConfig)
-    context = station.CreateDefaultContext()
-    image = station.GetOutputPort("head_camera_depth_image").Eval(context)
+    context = station.diagram.CreateDefaultContext()
+    image = station.diagram.GetOutputPort("head_camera_depth_image").Eval(context)
     assert (image.width(), image.height()) == (64, 48)
     K = station.intrinsics
     info = station.camera.default_depth_render_camera().core().intrinsics()
     assert (K.width, K.height, K.fx, K.cx) == (64, 48, info.focal_x(), info.center_x())
     # Images travel by port only: no LCM image publishers in the station.
-    assert not [s for s in station.GetSystems() if "Lcm" in type(s).__name__]
+    assert not [s for s in station.diagram.GetSystems() if "Lcm" in type(s).__name__]
 
 
 def test_the_pipeline_exports_its_results_and_without_an_agent_the_skill_commands():
@@ -85,13 +85,13 @@ def test_only_the_render_world_renders_and_the_cameras_still_see_the_scene(stati
 
     assert station.scene_graph.RendererCount() == 0
     assert station.render_scene_graph.HasRenderer(station.scenario.camera.renderer_name)
-    renderers = [s for s in station.GetSystems() if isinstance(s, SceneGraph) and s.RendererCount() > 0]
+    renderers = [s for s in station.diagram.GetSystems() if isinstance(s, SceneGraph) and s.RendererCount() > 0]
     assert renderers == [station.render_scene_graph]
     assert station.render_plant.GetPositionNames() == station.plant.GetPositionNames()
-    context = station.CreateDefaultContext()
-    rgb = np.asarray(station.GetOutputPort("head_camera_color_image").Eval(context).data)[:, :, :3].copy()
-    depth = np.asarray(station.GetOutputPort("head_camera_depth_image").Eval(context).data)[:, :, 0]
-    label = np.asarray(station.GetOutputPort("head_camera_label_image").Eval(context).data)[:, :, 0]
+    context = station.diagram.CreateDefaultContext()
+    rgb = np.asarray(station.diagram.GetOutputPort("head_camera_color_image").Eval(context).data)[:, :, :3].copy()
+    depth = np.asarray(station.diagram.GetOutputPort("head_camera_depth_image").Eval(context).data)[:, :, 0]
+    label = np.asarray(station.diagram.GetOutputPort("head_camera_label_image").Eval(context).data)[:, :, 0]
     assert rgb.reshape(-1, 3).std(axis=0).max() > 5.0
     # The floor (the world body's visuals, label 0) fills part of the view, at finite depth.
     floor = depth[label == int(station.plant.world_body().index())]
@@ -105,7 +105,7 @@ def test_only_the_render_world_renders_and_the_cameras_still_see_the_scene(stati
     pc = station.plant.GetMyMutableContextFromRoot(context)
     yaw = station.plant.GetJointByName("base_yaw_joint", station.fetch)
     yaw.set_angle(pc, yaw.get_angle(pc) + 1.5)
-    turned = np.asarray(station.GetOutputPort("head_camera_color_image").Eval(context).data)[:, :, :3]
+    turned = np.asarray(station.diagram.GetOutputPort("head_camera_color_image").Eval(context).data)[:, :, :3]
     assert np.abs(turned.astype(int) - rgb.astype(int)).mean() > 1.0
 
 
@@ -154,14 +154,14 @@ def test_the_target_rests_still_on_its_feet(station):
     import numpy as np
     from pydrake.systems.analysis import Simulator
 
-    context = station.CreateDefaultContext()
+    context = station.diagram.CreateDefaultContext()
     plant = station.plant
     pc = plant.GetMyContextFromRoot(context)
     q = plant.GetPositions(pc, station.fetch)
-    station.GetInputPort("fetch_desired_state").FixValue(context, np.concatenate([q, np.zeros(len(q))]))
+    station.diagram.GetInputPort("fetch_desired_state").FixValue(context, np.concatenate([q, np.zeros(len(q))]))
     target = station.object_bodies[station.episode.target]
     p0 = target.EvalPoseInWorld(pc).translation().copy()
-    simulator = Simulator(station, context)
+    simulator = Simulator(station.diagram, context)
     speeds = []
     for t in np.arange(0.1, 1.01, 0.1):
         simulator.AdvanceTo(t)

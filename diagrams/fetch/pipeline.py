@@ -25,7 +25,7 @@ from pydrake.multibody.inverse_kinematics import DifferentialInverseKinematicsPa
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
-from diagrams.fetch.station import FetchStation
+from diagrams.fetch.station import FetchStation, build_fetch_station
 from models.fetch.robot import ARM8, TOOL_FRAME, FetchKinematics, make_control_plant
 from scenarios.fetch.homes import Episode, OccupancyGrid, choose_place_spot
 from scenarios.fetch.schema import FetchScenario
@@ -102,7 +102,7 @@ def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=No
     ground truth), any object with `decide(observation) -> str`, or None (no decision layer;
     the skills' commands are diagram inputs). `on_decision(observation, action)` is the
     agent's recorder hook; `meshcat` adds a MeshcatVisualizer."""
-    station = FetchStation(episode=episode, scenario=scenario)
+    station = build_fetch_station(episode=episode, scenario=scenario)
     control_plant = make_control_plant()
     kinematics = FetchKinematics(plant=control_plant)
     grid = OccupancyGrid(home=episode.home)
@@ -124,8 +124,8 @@ def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=No
                                   place_spot=place_spot, fetch_instance=station.fetch)
 
     builder = DiagramBuilder()
-    builder.AddSystem(station)
-    fetch_state = station.GetOutputPort("fetch_state")
+    builder.AddSystem(station.diagram)
+    fetch_state = station.diagram.GetOutputPort("fetch_state")
     navigation = builder.AddNamedSystem("navigation", FetchNavigation(
         planner=planner, params=nav_params, initial_pose=episode.start_pose, robot_q_index=kinematics.q_index,
         robot_state_size=station.fetch_state_size))
@@ -143,7 +143,7 @@ def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=No
     builder.Connect(navigation.get_head_desired_output_port(), mux.GetInputPort("head_desired"))
     builder.Connect(arm.get_arm_desired_output_port(), mux.GetInputPort("arm_desired"))
     builder.Connect(arm.get_gripper_desired_output_port(), mux.GetInputPort("gripper_desired"))
-    builder.Connect(mux.GetOutputPort("desired_state"), station.GetInputPort("fetch_desired_state"))
+    builder.Connect(mux.GetOutputPort("desired_state"), station.diagram.GetInputPort("fetch_desired_state"))
 
     if policy is not None:
         _add_decision_layer(builder, station, navigation, arm, control_plant, scenario, policy, scene_frames,
@@ -155,7 +155,7 @@ def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=No
         builder.ExportOutput(arm.get_state_output_port(), "arm_state")
     for name in ("fetch_state", "body_poses", "head_camera_color_image", "head_camera_depth_image",
                  "head_camera_label_image"):
-        builder.ExportOutput(station.GetOutputPort(name), name)
+        builder.ExportOutput(station.diagram.GetOutputPort(name), name)
 
     visualizer = None
     if meshcat is not None:
@@ -163,7 +163,8 @@ def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=No
 
         meshcat.SetCameraPose(*overview_camera(episode.home.bounds))
         params = MeshcatVisualizerParams(publish_period=scenario.publish_period, role=Role.kIllustration)
-        visualizer = MeshcatVisualizer.AddToBuilder(builder, station.GetOutputPort("query_object"), meshcat, params)
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, station.diagram.GetOutputPort("query_object"), meshcat,
+                                                    params)
     diagram = builder.Build()
     diagram.set_name("fetch_home")
     return FetchPipeline(diagram=diagram, station=station, grid=grid, kinematics=kinematics,
@@ -192,12 +193,12 @@ def _add_decision_layer(builder, station: FetchStation, navigation, arm, control
         max_steps=sc.max_steps, max_time=sc.max_sim_time, repeats=sc.dead_loop_repeats,
         no_progress=sc.dead_loop_no_progress, stop_on_dead_loop=sc.stop_on_dead_loop,
         lenient_radius=sc.lenient_radius, world_state_size=station.world_state_size, period=sc.decision_period))
-    fetch_state = station.GetOutputPort("fetch_state")
-    world_state = station.GetOutputPort("world_state")
-    depth = station.GetOutputPort("head_camera_depth_image")
-    builder.Connect(station.GetOutputPort("head_camera_color_image"), agent.get_color_image_input_port())
+    fetch_state = station.diagram.GetOutputPort("fetch_state")
+    world_state = station.diagram.GetOutputPort("world_state")
+    depth = station.diagram.GetOutputPort("head_camera_depth_image")
+    builder.Connect(station.diagram.GetOutputPort("head_camera_color_image"), agent.get_color_image_input_port())
     builder.Connect(depth, agent.get_depth_image_input_port())
-    builder.Connect(station.GetOutputPort("head_camera_label_image"), agent.get_label_image_input_port())
+    builder.Connect(station.diagram.GetOutputPort("head_camera_label_image"), agent.get_label_image_input_port())
     builder.Connect(fetch_state, agent.get_robot_state_input_port())
     builder.Connect(world_state, agent.get_world_state_input_port())
     builder.Connect(dispatcher.get_status_output_port(), agent.get_status_input_port())

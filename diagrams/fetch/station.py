@@ -1,4 +1,4 @@
-"""The Fetch home station: a Diagram (name "fetch_station") with the world plant (Fetch +
+"""The Fetch home station: the Diagram "fetch_station" (build_fetch_station) with the world plant (Fetch +
 generated home + objects, diagrams/fetch/world.py), the head RGB-D camera, the plant's PD
 actuators fed through a zero-order hold, and gravity compensation; its inputs are commands
 and its outputs state, images and contact results, all exported by name (as in Drake's
@@ -12,9 +12,14 @@ the agent are composed around it in diagrams/fetch/pipeline.py.
 
 Rendering: the camera looks at a second, render-only SceneGraph holding the VTK renderer,
 posed from the simulation plant's state by MultibodyPositionToGeometryPose on a
-render-only plant with the same models in the same order (add_render_world). The
-simulation SceneGraph holds no renderer, so its geometry queries (contact, every physics
-step) update no render poses; the render chain is evaluated only when an image is.
+render-only plant with the same models in the same order (make_render_world, on
+models/render_world.py). The simulation SceneGraph holds no renderer, so its geometry
+queries (contact, every physics step) update no render poses; the render chain is
+evaluated only when an image is.
+
+build_fetch_station returns the Diagram in a FetchStation holder with the plant, the
+camera and the bodies, as diagrams/g1/station.py's build_g1_station does (a Diagram
+subclass that keeps its subsystems in Python attributes is never freed).
 
 Physics: MultibodyPlant from the scenario's MultibodyPlantConfig (discrete SAP,
 hydroelastic contact with point-contact fallback). The base is dynamic, on PD actuators of
@@ -30,24 +35,20 @@ Self-collisions of the robot are filtered.
 scenario dataclasses' field types as real types, not strings.)
 """
 
-from pydrake.geometry import (
-    CollisionFilterDeclaration,
-    GeometrySet,
-    MakeRenderEngineVtk,
-    RenderEngineVtkParams,
-    Role,
-    SceneGraph,
-)
+from dataclasses import dataclass
+
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, RenderEngineVtkParams, SceneGraph
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
-from pydrake.multibody.tree import BodyIndex, PdControllerGains
+from pydrake.multibody.tree import ModelInstanceIndex, PdControllerGains
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.lcm import ApplyLcmBusConfig
 from pydrake.systems.primitives import ZeroOrderHold
-from pydrake.systems.rendering import MultibodyPositionToGeometryPose
-from pydrake.systems.sensors import ApplyCameraConfig
+from pydrake.systems.sensors import ApplyCameraConfig, RgbdSensor
 
 from diagrams.fetch.world import add_home, add_objects, object_initial_pose
+from models import render_world
 from models.fetch.robot import ARM8, CARRY, add_fetch, make_control_plant
+from models.render_world import RenderWorld
 from scenarios.fetch.homes import Episode
 from scenarios.fetch.schema import FetchGains, FetchScenario
 from skills.fetch.geometry import Intrinsics
@@ -60,7 +61,39 @@ OUTPUTS = ("fetch_state", "world_state", "head_camera_color_image", "head_camera
 
 
 # ----------------------------------------------------------------------------------------------
-class FetchStation(Diagram):
+@dataclass(frozen=True, kw_only=True)
+class FetchStation:
+    """What build_fetch_station made: the Diagram and the models the pipeline builds on
+    (for building around the station, not for reading results)."""
+
+    # The station Diagram "fetch_station" (ports: see build_fetch_station).
+    diagram: Diagram
+    # The simulation plant and SceneGraph inside `diagram` (the SceneGraph holds no renderer).
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    # The cameras' render-only world (models/render_world.py): its plant and SceneGraph.
+    render_plant: MultibodyPlant
+    render_scene_graph: SceneGraph
+    # The Fetch in `plant`.
+    fetch: ModelInstanceIndex
+    # The head camera (RgbdSensor) and its intrinsics.
+    camera: RgbdSensor
+    intrinsics: Intrinsics
+    # Bodies of `plant`: {furniture name: body}, {object body name: body}.
+    furniture_bodies: dict
+    object_bodies: dict
+    # What the station was built for.
+    episode: Episode
+    scenario: FetchScenario
+    # Sizes (from the plant): the Fetch's positions, its [q; v], the whole plant's [q; v],
+    # its actuators.
+    fetch_nq: int
+    fetch_state_size: int
+    world_state_size: int
+    fetch_num_actuators: int
+
+
+def build_fetch_station(*, episode: Episode, scenario: FetchScenario) -> FetchStation:
     """The plant, the home, the head camera and the joint-level control of one episode.
 
     .. pydrake_system::
@@ -82,108 +115,97 @@ class FetchStation(Diagram):
     sampled every `control_period`); `fetch_state` the Fetch's [q; v], `world_state` the
     whole plant's; the images are Drake's ImageRgba8U / ImageDepth32F / ImageLabel16I;
     `query_object` is for visualizers.
-
-    Members (for building around the station, not for reading results): `plant`,
-    `scene_graph` (simulation; no renderer), `render_plant` / `render_scene_graph` (the
-    cameras' render-only world), `fetch` (model instance), `camera` (RgbdSensor), `intrinsics`,
-    `furniture_bodies`, `object_bodies`, `episode`, `scenario`, and the sizes `fetch_nq`,
-    `fetch_state_size`, `world_state_size`, `fetch_num_actuators` (all from the plant).
     """
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant, builder)
+    fetch = add_fetch(plant)
+    furniture_bodies = add_home(plant, episode.home)
+    object_bodies = add_objects(plant, episode.objects, hydroelastic={episode.target})
+    _set_gains(plant, fetch, scenario.gains)
+    plant.Finalize()
+    for o in episode.objects:
+        f = episode.home.furniture_named(o.receptacle)
+        plant.SetDefaultFloatingBaseBodyPose(object_bodies[o.body], object_initial_pose(o, f.height))
+    _set_default_robot(plant, fetch, episode.start_pose)
+    _filter_self_collisions(plant, scene_graph, fetch)
 
-    def __init__(self, *, episode: Episode, scenario: FetchScenario):
-        super().__init__()
-        self.episode = episode
-        self.scenario = scenario
-        builder = DiagramBuilder()
-        plant, scene_graph = AddMultibodyPlant(scenario.plant, builder)
-        self.plant, self.scene_graph = plant, scene_graph
-        self.fetch = add_fetch(plant)
-        self.furniture_bodies = add_home(plant, episode.home)
-        self.object_bodies = add_objects(plant, episode.objects, hydroelastic={episode.target})
-        self._set_gains(scenario.gains)
-        plant.Finalize()
-        for o in episode.objects:
-            f = episode.home.furniture_named(o.receptacle)
-            plant.SetDefaultFloatingBaseBodyPose(self.object_bodies[o.body], object_initial_pose(o, f.height))
-        self._set_default_robot(episode.start_pose)
-        self._filter_self_collisions()
-        self.fetch_nq = plant.num_positions(self.fetch)
-        self.fetch_state_size = plant.num_multibody_states(self.fetch)
-        self.world_state_size = plant.num_multibody_states()
-        self.fetch_num_actuators = plant.num_actuated_dofs(self.fetch)
+    # Head RGB-D camera (scenario.camera: Drake's CameraConfig) on the "vtk" renderer of
+    # the render-only world. The images go to the systems through ports only: the LCM
+    # bus is a no-op bus, so ApplyCameraConfig adds no image publishers.
+    world, _ = make_render_world(builder, episode, scenario)
+    render_world.connect_to_plant(builder, world, plant)
+    camera, intrinsics = add_head_camera(builder, world, scenario)
 
-        # Head RGB-D camera (scenario.camera: Drake's CameraConfig) on the "vtk" renderer of
-        # the render-only world. The images go to the systems through ports only: the LCM
-        # bus is a no-op bus, so ApplyCameraConfig adds no image publishers.
-        self.render_plant, self.render_scene_graph = add_render_world(builder, plant, episode)
-        self.camera, self.intrinsics = add_head_camera(builder, self.render_plant, self.render_scene_graph,
-                                                       scenario)
+    # Joint-level control: the plant's PD actuators track the desired state; gravity
+    # compensation (on the robot-only control plant) adds the feed-forward torques. Both
+    # are sampled at `control_period` (zero-order holds), so the Python systems upstream
+    # run at that rate rather than at every plant step.
+    robot_state = plant.get_state_output_port(fetch)
+    gravity = builder.AddSystem(FetchGravityCompensation(plant=make_control_plant()))
+    desired = plant.get_desired_state_input_port(fetch)
+    actuation = plant.get_actuation_input_port(fetch)
+    hold_q = builder.AddNamedSystem("desired_state_hold", ZeroOrderHold(scenario.control_period, desired.size()))
+    hold_u = builder.AddNamedSystem("gravity_hold", ZeroOrderHold(scenario.control_period, actuation.size()))
+    builder.Connect(robot_state, gravity.GetInputPort("robot_state"))
+    builder.Connect(hold_q.get_output_port(), desired)
+    builder.Connect(gravity.GetOutputPort("actuation"), hold_u.get_input_port())
+    builder.Connect(hold_u.get_output_port(), actuation)
 
-        # Joint-level control: the plant's PD actuators track the desired state; gravity
-        # compensation (on the robot-only control plant) adds the feed-forward torques. Both
-        # are sampled at `control_period` (zero-order holds), so the Python systems upstream
-        # run at that rate rather than at every plant step.
-        robot_state = plant.get_state_output_port(self.fetch)
-        gravity = builder.AddSystem(FetchGravityCompensation(plant=make_control_plant()))
-        desired = plant.get_desired_state_input_port(self.fetch)
-        actuation = plant.get_actuation_input_port(self.fetch)
-        hold_q = builder.AddNamedSystem("desired_state_hold", ZeroOrderHold(scenario.control_period, desired.size()))
-        hold_u = builder.AddNamedSystem("gravity_hold", ZeroOrderHold(scenario.control_period, actuation.size()))
-        builder.Connect(robot_state, gravity.GetInputPort("robot_state"))
-        builder.Connect(hold_q.get_output_port(), desired)
-        builder.Connect(gravity.GetOutputPort("actuation"), hold_u.get_input_port())
-        builder.Connect(hold_u.get_output_port(), actuation)
+    builder.ExportInput(hold_q.get_input_port(), "fetch_desired_state")
+    builder.ExportOutput(robot_state, "fetch_state")
+    builder.ExportOutput(plant.get_state_output_port(), "world_state")
+    builder.ExportOutput(camera.color_image_output_port(), "head_camera_color_image")
+    builder.ExportOutput(camera.depth_image_32F_output_port(), "head_camera_depth_image")
+    builder.ExportOutput(camera.label_image_output_port(), "head_camera_label_image")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+    diagram = builder.Build()
+    diagram.set_name("fetch_station")
+    return FetchStation(
+        diagram=diagram, plant=plant, scene_graph=scene_graph, render_plant=world.plant,
+        render_scene_graph=world.scene_graph, fetch=fetch, camera=camera, intrinsics=intrinsics,
+        furniture_bodies=furniture_bodies, object_bodies=object_bodies, episode=episode, scenario=scenario,
+        fetch_nq=plant.num_positions(fetch), fetch_state_size=plant.num_multibody_states(fetch),
+        world_state_size=plant.num_multibody_states(), fetch_num_actuators=plant.num_actuated_dofs(fetch))
 
-        builder.ExportInput(hold_q.get_input_port(), "fetch_desired_state")
-        builder.ExportOutput(robot_state, "fetch_state")
-        builder.ExportOutput(plant.get_state_output_port(), "world_state")
-        builder.ExportOutput(self.camera.color_image_output_port(), "head_camera_color_image")
-        builder.ExportOutput(self.camera.depth_image_32F_output_port(), "head_camera_depth_image")
-        builder.ExportOutput(self.camera.label_image_output_port(), "head_camera_label_image")
-        builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
-        builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
-        builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
-        builder.BuildInto(self)
-        self.set_name("fetch_station")
 
-    # -- construction helpers -------------------------------------------------------------
-    def _set_gains(self, g: FetchGains):
-        plant = self.plant
-        kp = {"base_x_joint": g.base_kp, "base_y_joint": g.base_kp, "base_yaw_joint": g.yaw_kp,
-              "torso_lift_joint": g.torso_kp, "head_pan_joint": g.head_kp, "head_tilt_joint": g.head_kp,
-              "r_gripper_finger_joint": g.finger_kp, "l_gripper_finger_joint": g.finger_kp}
-        kd = {"base_x_joint": g.base_kd, "base_y_joint": g.base_kd, "base_yaw_joint": g.yaw_kd,
-              "torso_lift_joint": g.torso_kd, "head_pan_joint": g.head_kd, "head_tilt_joint": g.head_kd,
-              "r_gripper_finger_joint": g.finger_kd, "l_gripper_finger_joint": g.finger_kd}
-        for n, p_, d_ in zip(ARM8[1:], g.arm_kp, g.arm_kd):
-            kp[n], kd[n] = p_, d_
-        # (GetJointActuatorIndices(instance) is empty before Finalize; filter by instance.)
-        for a in plant.GetJointActuatorIndices():
-            act = plant.get_mutable_joint_actuator(a)
-            if act.model_instance() != self.fetch:
-                continue
-            n = act.joint().name()
-            act.set_controller_gains(PdControllerGains(p=kp[n], d=kd[n]))
+# -- construction helpers -----------------------------------------------------------------
+def _set_gains(plant, fetch, g: FetchGains):
+    kp = {"base_x_joint": g.base_kp, "base_y_joint": g.base_kp, "base_yaw_joint": g.yaw_kp,
+          "torso_lift_joint": g.torso_kp, "head_pan_joint": g.head_kp, "head_tilt_joint": g.head_kp,
+          "r_gripper_finger_joint": g.finger_kp, "l_gripper_finger_joint": g.finger_kp}
+    kd = {"base_x_joint": g.base_kd, "base_y_joint": g.base_kd, "base_yaw_joint": g.yaw_kd,
+          "torso_lift_joint": g.torso_kd, "head_pan_joint": g.head_kd, "head_tilt_joint": g.head_kd,
+          "r_gripper_finger_joint": g.finger_kd, "l_gripper_finger_joint": g.finger_kd}
+    for n, p_, d_ in zip(ARM8[1:], g.arm_kp, g.arm_kd):
+        kp[n], kd[n] = p_, d_
+    # (GetJointActuatorIndices(instance) is empty before Finalize; filter by instance.)
+    for a in plant.GetJointActuatorIndices():
+        act = plant.get_mutable_joint_actuator(a)
+        if act.model_instance() != fetch:
+            continue
+        n = act.joint().name()
+        act.set_controller_gains(PdControllerGains(p=kp[n], d=kd[n]))
 
-    def _set_default_robot(self, pose):
-        plant = self.plant
-        q = dict(zip(("base_x_joint", "base_y_joint", "base_yaw_joint"), pose))
-        q.update(dict(zip(ARM8, CARRY)))
-        q.update({"head_tilt_joint": 0.45, "r_gripper_finger_joint": 0.05, "l_gripper_finger_joint": 0.05})
-        for n, v in q.items():
-            j = plant.GetJointByName(n, self.fetch)
-            if j.type_name() == "prismatic":
-                j.set_default_translation(v)
-            else:
-                j.set_default_angle(v)
 
-    def _filter_self_collisions(self):
-        plant = self.plant
-        ids = []
-        for b in plant.GetBodyIndices(self.fetch):
-            ids += plant.GetCollisionGeometriesForBody(plant.get_body(b))
-        self.scene_graph.collision_filter_manager().Apply(
-            CollisionFilterDeclaration().ExcludeWithin(GeometrySet(ids)))
+def _set_default_robot(plant, fetch, pose):
+    q = dict(zip(("base_x_joint", "base_y_joint", "base_yaw_joint"), pose))
+    q.update(dict(zip(ARM8, CARRY)))
+    q.update({"head_tilt_joint": 0.45, "r_gripper_finger_joint": 0.05, "l_gripper_finger_joint": 0.05})
+    for n, v in q.items():
+        j = plant.GetJointByName(n, fetch)
+        if j.type_name() == "prismatic":
+            j.set_default_translation(v)
+        else:
+            j.set_default_angle(v)
+
+
+def _filter_self_collisions(plant, scene_graph, fetch):
+    ids = []
+    for b in plant.GetBodyIndices(fetch):
+        ids += plant.GetCollisionGeometriesForBody(plant.get_body(b))
+    scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(ids)))
 
 
 class FetchRenderWorld:
@@ -215,13 +237,14 @@ class FetchRenderWorld:
     def __init__(self, *, episode: Episode, scenario: FetchScenario):
         self.episode = episode
         builder = DiagramBuilder()
-        plant, sg, to_pose, self.fetch, self.furniture_bodies, self.object_bodies = make_render_world(builder, episode)
+        world, (self.fetch, self.furniture_bodies, self.object_bodies) = make_render_world(builder, episode, scenario)
+        plant = world.plant
         for o in episode.objects:
             f = episode.home.furniture_named(o.receptacle)
             plant.SetDefaultFloatingBaseBodyPose(self.object_bodies[o.body], object_initial_pose(o, f.height))
         self.plant = plant
-        self.camera, self.intrinsics = add_head_camera(builder, plant, sg, scenario)
-        builder.ExportInput(to_pose.get_input_port(), "world_state")
+        self.camera, self.intrinsics = add_head_camera(builder, world, scenario)
+        builder.ExportInput(world.poses.get_input_port(), "world_state")
         builder.ExportOutput(self.camera.color_image_output_port(), "head_camera_color_image")
         builder.ExportOutput(self.camera.depth_image_32F_output_port(), "head_camera_depth_image")
         builder.ExportOutput(self.camera.label_image_output_port(), "head_camera_label_image")
@@ -230,65 +253,26 @@ class FetchRenderWorld:
 
 
 # ----------------------------------------------------------------------------------------------
-def _body_names(plant) -> list[tuple[str, str]]:
-    """(model instance, body) names in body-index order: what the render labels (body
-    indices) mean."""
-    bodies = [plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies())]
-    return [(plant.GetModelInstanceName(b.model_instance()), b.name()) for b in bodies]
+def make_render_world(builder, episode: Episode, scenario: FetchScenario):
+    """The cameras' render-only world (models/render_world.py), not yet posed: a plant with
+    the Fetch, the home and the objects in the simulation plant's order (so the same state
+    layout, body indices and so render labels, which are body indices), without collision
+    geometry, and the head camera's "vtk" renderer. Returns (RenderWorld, (fetch instance,
+    {furniture name: body}, {object body name: body}))."""
+    def add_models(plant):
+        return (add_fetch(plant), add_home(plant, episode.home, collision=False),
+                add_objects(plant, episode.objects, collision=False))
+
+    return render_world.add_render_world(builder, add_models,
+                                         renderers={scenario.camera.renderer_name: RenderEngineVtkParams()})
 
 
-def add_head_camera(builder, render_plant, render_sg, scenario: FetchScenario):
-    """The head RGB-D camera (scenario.camera: Drake's CameraConfig) on a "vtk" renderer in
-    the render-only world; returns (RgbdSensor, Intrinsics). The images go to the systems
-    through ports only: the LCM bus is a no-op bus, so ApplyCameraConfig adds no image
-    publishers."""
-    render_sg.AddRenderer(scenario.camera.renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
+def add_head_camera(builder, world: RenderWorld, scenario: FetchScenario):
+    """The head RGB-D camera (scenario.camera: Drake's CameraConfig) in the render-only
+    world; returns (RgbdSensor, Intrinsics). The images go to the systems through ports
+    only: the LCM bus is a no-op bus, so ApplyCameraConfig adds no image publishers."""
     lcm_buses = ApplyLcmBusConfig({scenario.camera.lcm_bus: None}, builder)
-    ApplyCameraConfig(config=scenario.camera, builder=builder, lcm_buses=lcm_buses, plant=render_plant,
-                      scene_graph=render_sg)
+    ApplyCameraConfig(config=scenario.camera, builder=builder, lcm_buses=lcm_buses, plant=world.plant,
+                      scene_graph=world.scene_graph)
     camera = builder.GetSubsystemByName(f"rgbd_sensor_{scenario.camera.name}")
     return camera, Intrinsics.from_camera_info(camera.default_color_render_camera().core().intrinsics())
-
-
-def make_render_world(builder, episode: Episode):
-    """The render-only world of add_render_world, not yet connected: a plant with the Fetch,
-    the home and the objects (no proximity geometry), its SceneGraph "render_scene_graph"
-    and the MultibodyPositionToGeometryPose "render_poses" whose input (the world plant's
-    state [q; v]) poses it. The home and the objects get no collision geometry, the robot's
-    loses its proximity role (nothing queries contact here). Returns (plant, scene_graph, render_poses, fetch instance,
-    {furniture name: body}, {object body name: body})."""
-    render_plant = MultibodyPlant(0.0)
-    render_sg = builder.AddNamedSystem("render_scene_graph", SceneGraph())
-    render_plant.RegisterAsSourceForSceneGraph(render_sg)
-    fetch = add_fetch(render_plant)
-    furniture = add_home(render_plant, episode.home, collision=False)
-    objects = add_objects(render_plant, episode.objects, collision=False)
-    render_plant.Finalize()
-    source = render_plant.get_source_id()
-    for g in render_sg.model_inspector().GetAllGeometryIds(Role.kProximity):
-        render_sg.RemoveRole(source, g, Role.kProximity)
-    to_pose = builder.AddNamedSystem("render_poses", MultibodyPositionToGeometryPose(
-        render_plant, input_multibody_state=True))
-    builder.Connect(to_pose.get_output_port(), render_sg.get_source_pose_port(source))
-    return render_plant, render_sg, to_pose, fetch, furniture, objects
-
-
-def add_render_world(builder, plant, episode: Episode) -> tuple[MultibodyPlant, SceneGraph]:
-    """A second SceneGraph ("render_scene_graph"), for the cameras only, posed from the
-    simulation plant's state (as diagrams/g1/station.py's add_render_world).
-
-    SceneGraph updates the poses in every render engine it holds whenever any geometry
-    query is made, so a renderer in the simulation's SceneGraph costs a VTK pose update of
-    every visual at every contact query, although the camera renders only at decisions.
-    Here the same models (add_fetch, add_home, add_objects: same order, so the same state
-    layout, body indices and so render labels, which are body indices) are registered in a
-    render-only plant whose geometry poses come from `MultibodyPositionToGeometryPose` on
-    the simulation plant's state; that chain is evaluated only when a camera renders. The
-    render world has no proximity geometry (nothing queries contact in it)."""
-    render_plant, render_sg, to_pose, *_ = make_render_world(builder, episode)
-    if render_plant.GetPositionNames() != plant.GetPositionNames():
-        raise RuntimeError("the render plant's positions differ from the simulation plant's")
-    if _body_names(render_plant) != _body_names(plant):
-        raise RuntimeError("the render plant's bodies (render labels) differ from the simulation plant's")
-    builder.Connect(plant.get_state_output_port(), to_pose.get_input_port())
-    return render_plant, render_sg

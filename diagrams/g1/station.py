@@ -58,7 +58,6 @@ from pydrake.geometry import (
     MeshcatVisualizerParams,
     RenderEngineVtkParams,
     Role,
-    SceneGraph,
 )
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.meshcat import ContactVisualizer, ContactVisualizerParams
@@ -66,7 +65,6 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex, RigidBody
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from pydrake.systems.sensors import RgbdSensor, RgbdSensorDiscrete
 
 from common.errors import UserError
@@ -79,6 +77,8 @@ from models.g1.robot import (
     instance_position_index,
     make_control_plant,
 )
+from models import render_world
+from models.render_world import RenderWorld
 from models.g1.scene import (
     OBJECTS,
     add_scene,
@@ -204,8 +204,8 @@ def build_g1_station(instance: Instance, *, cfg: G1StationConfig, meshcat=None,
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
 
     if camera:
-        world = add_render_world(builder, plant, cfg, instance, X_WH)
-        add_head_cameras(builder, world, cfg, instance)
+        world, render_g1 = add_render_world(builder, plant, cfg, instance, X_WH)
+        add_head_cameras(builder, world, render_g1, cfg, instance)
 
     if meshcat is not None:
         meshcat.SetCameraPose(np.array(MESHCAT_CAMERA), np.array(MESHCAT_TARGET))
@@ -221,46 +221,29 @@ def build_g1_station(instance: Instance, *, cfg: G1StationConfig, meshcat=None,
                      X_WT_plan=RigidTransform(cfg.table_xyz), obstacle=obstacle)
 
 
-@dataclass(frozen=True, kw_only=True)
-class RenderWorld:
-    """The render-only copy of the station the cameras look at (see add_render_world)."""
-
-    # MultibodyPlant with the station's models, not part of the diagram (never simulated).
-    plant: MultibodyPlant
-    # SceneGraph "render_scene_graph", which holds the VTK renderer.
-    scene_graph: SceneGraph
-    # The G1 in `plant`.
-    g1: ModelInstanceIndex
-
-
-def add_render_world(builder, plant, cfg: G1StationConfig, instance: Instance, X_WH: dict) -> RenderWorld:
-    """A second SceneGraph, for the cameras only, posed from the simulation plant's state.
-
-    SceneGraph updates the poses in every render engine it holds whenever any geometry
-    query is made, so a renderer in the simulation's SceneGraph costs a VTK pose update of
-    every visual at every contact query (~1 ms per physics step with the G1's meshes), even
-    though the camera renders at 1 Hz. Here the same models (add_g1, add_scene: same
-    order, so the same state layout) are registered in a render-only plant whose geometry
-    poses come from `MultibodyPositionToGeometryPose` on the simulation plant's state; that
-    chain is evaluated only when a camera renders."""
-    render_plant = MultibodyPlant(0.0)
-    render_sg = builder.AddNamedSystem("render_scene_graph", SceneGraph())
-    render_plant.RegisterAsSourceForSceneGraph(render_sg)
-    g1 = add_g1(render_plant, cfg, actuators=False)
+def add_render_world(builder, plant, cfg: G1StationConfig, instance: Instance,
+                     X_WH: dict) -> tuple[RenderWorld, ModelInstanceIndex]:
+    """The cameras' render-only world (models/render_world.py), posed from the simulation
+    plant's state: the same models (add_g1, add_scene, add_obstacle: same order, so the same
+    state layout and body indices) in a plant that is never simulated, so contact queries
+    in the simulation SceneGraph update no render poses (~1 ms per physics step with the
+    G1's meshes) and the render chain is evaluated only when a camera renders. Returns the
+    world and the G1 in its plant."""
     world_instance, world_cfg = world_of(instance, cfg)
-    add_scene(render_plant, world_instance, world_cfg, X_WH)
-    add_obstacle(render_plant, instance)
-    render_plant.Finalize()
-    if render_plant.GetPositionNames() != plant.GetPositionNames():
-        raise RuntimeError("the render plant's positions differ from the simulation plant's")
-    to_pose = builder.AddNamedSystem("render_poses", MultibodyPositionToGeometryPose(
-        render_plant, input_multibody_state=True))
-    builder.Connect(plant.get_state_output_port(), to_pose.get_input_port())
-    builder.Connect(to_pose.get_output_port(), render_sg.get_source_pose_port(render_plant.get_source_id()))
-    return RenderWorld(plant=render_plant, scene_graph=render_sg, g1=g1)
+
+    def add_models(render_plant):
+        g1 = add_g1(render_plant, cfg, actuators=False)
+        add_scene(render_plant, world_instance, world_cfg, X_WH)
+        add_obstacle(render_plant, instance)
+        return g1
+
+    world, g1 = render_world.add_render_world(builder, add_models)
+    render_world.connect_to_plant(builder, world, plant)
+    return world, g1
 
 
-def add_head_cameras(builder, world: RenderWorld, cfg: G1StationConfig, instance: Instance) -> None:
+def add_head_cameras(builder, world: RenderWorld, g1: ModelInstanceIndex, cfg: G1StationConfig,
+                     instance: Instance) -> None:
     """The head camera (models/g1/g1_station.yaml: camera, Drake's CameraConfig) twice: the
     streaming RgbdSensorDiscrete and an on-demand RgbdSensor, both in the render world.
 
@@ -280,7 +263,7 @@ def add_head_cameras(builder, world: RenderWorld, cfg: G1StationConfig, instance
     color, depth = c.MakeCameras()
     if not c.X_PB.base_frame:
         raise UserError("models/g1/g1_station.yaml: camera.X_PB.base_frame: name the camera's mounting body")
-    frame = world.plant.GetFrameByName(c.X_PB.base_frame, world.g1)
+    frame = world.plant.GetFrameByName(c.X_PB.base_frame, g1)
     if not frame.is_body_frame():
         raise UserError(f"models/g1/g1_station.yaml: camera.X_PB.base_frame: {c.X_PB.base_frame} is not a body")
     X_PB = camera_pose_in_body(instance)

@@ -165,14 +165,14 @@ def frame_positions(spec: FrameSpec, q, q_index: dict) -> np.ndarray:
 def render_pose_graph(station, specs: list[FrameSpec], *, kinematics) -> PoseGraph:
     """Renders each frame with the station's head camera (its exported image ports), the
     robot standing at the frame's pose with the arm tucked, in a scratch context of the
-    station Diagram (before it is composed into the top-level diagram). `kinematics` (a
-    FetchKinematics) gives the camera pose; returns the frozen PoseGraph."""
-    context = station.CreateDefaultContext()
+    station Diagram (`station.diagram`, before it is composed into the top-level diagram).
+    `kinematics` (a FetchKinematics) gives the camera pose; returns the frozen PoseGraph."""
+    context = station.diagram.CreateDefaultContext()
     plant, fetch = station.plant, station.fetch
     pc = plant.GetMyMutableContextFromRoot(context)
-    color = station.GetOutputPort("head_camera_color_image")
-    depth_port = station.GetOutputPort("head_camera_depth_image")
-    label_port = station.GetOutputPort("head_camera_label_image")
+    color = station.diagram.GetOutputPort("head_camera_color_image")
+    depth_port = station.diagram.GetOutputPort("head_camera_depth_image")
+    label_port = station.diagram.GetOutputPort("head_camera_label_image")
     qi = kinematics.q_index
     frames = []
     for k, spec in enumerate(specs, start=1):
