@@ -39,16 +39,16 @@ class RenderWorld:
     poses: MultibodyPositionToGeometryPose
 
 
-def add_render_world(builder, add_models: Callable[[MultibodyPlant], T], *,
+def add_render_world(builder, add_models: Callable[[MultibodyPlant, SceneGraph], T], *,
                      renderers: dict[str, RenderEngineVtkParams] | None = None) -> tuple[RenderWorld, T]:
-    """Adds the render-only world to `builder`: `add_models(plant)` registers the models in
-    the render plant (before Finalize; its result is returned beside the world), then each
-    of `renderers` (name -> VTK parameters) is added to the render SceneGraph. The poses'
-    input is left unconnected (connect_to_plant, or fix or export it)."""
+    """Adds the render-only world to `builder`: `add_models(plant, scene_graph)` registers
+    the models in the render plant (before Finalize; its result is returned beside the
+    world), then each of `renderers` (name -> VTK parameters) is added to the render
+    SceneGraph. The poses' input is left unconnected (connect_to_plant, or export it)."""
     plant = MultibodyPlant(0.0)
     scene_graph = builder.AddNamedSystem("render_scene_graph", SceneGraph())
     plant.RegisterAsSourceForSceneGraph(scene_graph)
-    models = add_models(plant)
+    models = add_models(plant, scene_graph)
     plant.Finalize()
     source = plant.get_source_id()
     for g in scene_graph.model_inspector().GetAllGeometryIds(Role.kProximity):

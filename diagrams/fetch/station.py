@@ -259,7 +259,7 @@ def make_render_world(builder, episode: Episode, scenario: FetchScenario):
     layout, body indices and so render labels, which are body indices), without collision
     geometry, and the head camera's "vtk" renderer. Returns (RenderWorld, (fetch instance,
     {furniture name: body}, {object body name: body}))."""
-    def add_models(plant):
+    def add_models(plant, _scene_graph):
         return (add_fetch(plant), add_home(plant, episode.home, collision=False),
                 add_objects(plant, episode.objects, collision=False))
 

@@ -231,7 +231,7 @@ def add_render_world(builder, plant, cfg: G1StationConfig, instance: Instance,
     world and the G1 in its plant."""
     world_instance, world_cfg = world_of(instance, cfg)
 
-    def add_models(render_plant):
+    def add_models(render_plant, _scene_graph):
         g1 = add_g1(render_plant, cfg, actuators=False)
         add_scene(render_plant, world_instance, world_cfg, X_WH)
         add_obstacle(render_plant, instance)

@@ -2,13 +2,14 @@
 
 Building the full station (controllers, differential IK, collision checker) costs ~1-2 s
 per image. Training and the benchmark need thousands of images, so this module builds ONE
-diagram with only what the camera sees:
+diagram with only what the camera sees, a render-only world (models/render_world.py):
 
     MultibodyPlant (G1 without actuators, table, floor, every object of every scene,
                     distractor and occluder bodies) + SceneGraph with a few RenderEngineVtk
                     renderers, one per light preset
 
-and renders with `QueryObject.RenderColorImage`, the camera pose given per call. Per
+and renders with `QueryObject.RenderColorImage`, the camera pose given per call; the
+plant's poses are set in its own context and reach the SceneGraph as [q; v]. Per
 sample, the objects of the chosen scene are posed on the table (the others are parked far
 outside the clipping range), the robot gets the instance's posture, and the camera pose is
 X_WB(d435_link) * X_BC with the instance's viewpoint jitter.
@@ -48,7 +49,6 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraInfo
@@ -57,6 +57,7 @@ from common.types import ARMS
 from models.assets import add_asset_packages
 from models.g1.config import G1StationConfig, load_station_config
 from models.g1.robot import add_g1, robot_positions
+from models.render_world import add_render_world
 from models.g1.scene import (
     OBJECTS,
     camera_info,
@@ -210,13 +211,51 @@ class SceneRenderer:
         name the sets they draw from. `image_scale` < 1 renders colour images smaller than
         the station's camera, same field of view (0.5: 320 x 240, ~2x faster; the model
         input is 160 x 120 either way)."""
-        from vlm.g1 import variants as V
-
         self.cfg = cfg or load_station_config()
         self.light_presets = tuple(light_presets)
         self.prop_sets = {"clutter": DISTRACTORS, **(prop_sets or {})}
         builder = DiagramBuilder()
-        plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0), builder)
+        renderers = {self.renderer_name(i): RenderEngineVtkParams(
+            lights=make_lights(intensity, direction), default_clear_color=clear_color(self.cfg.camera))
+            for i, (intensity, direction) in enumerate(self.light_presets)}
+        world, _ = add_render_world(builder, self._add_models, renderers=renderers)
+        plant, scene_graph = world.plant, world.scene_graph
+        # The render world's pose input: the render plant's [q; v], fixed from
+        # `plant_context` before each query (_query).
+        builder.ExportInput(world.poses.get_input_port(), "state")
+        self.diagram = builder.Build()
+        self.plant, self.scene_graph = plant, scene_graph
+        self.context = self.diagram.CreateDefaultContext()
+        self.plant_context = plant.CreateDefaultContext()
+        self.sg_context = scene_graph.GetMyContextFromRoot(self.context)
+        self._state_input = self.diagram.get_input_port(0)
+        self._fixed_state = None
+        full = camera_info(self.cfg.camera)
+        self.info = full if image_scale == 1.0 else CameraInfo(
+            int(round(full.width() * image_scale)), int(round(full.height() * image_scale)), full.fov_y())
+        c = self.cfg.camera
+        self.clipping = ClippingRange(c.clipping_near, c.clipping_far)
+        self.cameras = [ColorRenderCamera(RenderCameraCore(self.renderer_name(i), self.info, self.clipping,
+                                                           RigidTransform()), False)
+                        for i in range(len(self.light_presets))]
+        # Label images for pixel counts at half the resolution (4x cheaper; counts are
+        # scaled back to full-resolution pixels).
+        self.label_scale = 2
+        self.label_info = CameraInfo(full.width() // 2, full.height() // 2, full.fov_y())
+        self.label_camera = ColorRenderCamera(RenderCameraCore(self.renderer_name(0), self.label_info,
+                                                               self.clipping, RigidTransform()), False)
+        self.d435 = plant.GetBodyByName("d435_link", self.g1)
+        self._exact_count = 0
+        self._posed: set = set(self.bodies.values()) | {b for _, b in self.props.values()}
+        self._park_spot = {b: RigidTransform([0.0, 3.0 * k, PARK_Z]) for k, b in
+                           enumerate(list(self.bodies.values()) + [b for _, b in self.props.values()])}
+        self._park_all()
+
+    def _add_models(self, plant, scene_graph) -> None:
+        """The G1, the table, the floor, every object kind of every scene in its variants
+        and copies, and the props, in the render plant (models/render_world.py)."""
+        from vlm.g1 import variants as V
+
         self.g1 = add_g1(plant, self.cfg, actuators=False)
         parser = Parser(plant)
         parser.SetAutoRenaming(True)
@@ -283,36 +322,6 @@ class SceneRenderer:
                 plant.RegisterVisualGeometry(body, RigidTransform(), prop.make_shape(), prop.name,
                                              np.asarray(prop.rgba, dtype=float))
             self.props[prop.name] = (prop, body)
-        plant.Finalize()
-
-        for i, (intensity, direction) in enumerate(self.light_presets):
-            scene_graph.AddRenderer(self.renderer_name(i), MakeRenderEngineVtk(RenderEngineVtkParams(
-                lights=make_lights(intensity, direction), default_clear_color=clear_color(self.cfg.camera))))
-        self.diagram = builder.Build()
-        self.plant, self.scene_graph = plant, scene_graph
-        self.context = self.diagram.CreateDefaultContext()
-        self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
-        self.sg_context = scene_graph.GetMyContextFromRoot(self.context)
-        full = camera_info(self.cfg.camera)
-        self.info = full if image_scale == 1.0 else CameraInfo(
-            int(round(full.width() * image_scale)), int(round(full.height() * image_scale)), full.fov_y())
-        c = self.cfg.camera
-        self.clipping = ClippingRange(c.clipping_near, c.clipping_far)
-        self.cameras = [ColorRenderCamera(RenderCameraCore(self.renderer_name(i), self.info, self.clipping,
-                                                           RigidTransform()), False)
-                        for i in range(len(self.light_presets))]
-        # Label images for pixel counts at half the resolution (4x cheaper; counts are
-        # scaled back to full-resolution pixels).
-        self.label_scale = 2
-        self.label_info = CameraInfo(full.width() // 2, full.height() // 2, full.fov_y())
-        self.label_camera = ColorRenderCamera(RenderCameraCore(self.renderer_name(0), self.label_info,
-                                                               self.clipping, RigidTransform()), False)
-        self.d435 = plant.GetBodyByName("d435_link", self.g1)
-        self._exact_count = 0
-        self._posed: set = set(self.bodies.values()) | {b for _, b in self.props.values()}
-        self._park_spot = {b: RigidTransform([0.0, 3.0 * k, PARK_Z]) for k, b in
-                           enumerate(list(self.bodies.values()) + [b for _, b in self.props.values()])}
-        self._park_all()
 
     @staticmethod
     def renderer_name(i: int) -> str:
@@ -389,9 +398,16 @@ class SceneRenderer:
         camera = self.cameras[sample.light]
         if exact_light:
             camera = self._exact_camera(sample.instance)
-        query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
-        image = query.RenderColorImage(camera, self.scene_graph.world_frame_id(), self.X_WC(sample.instance))
+        image = self._query().RenderColorImage(camera, self.scene_graph.world_frame_id(), self.X_WC(sample.instance))
         return np.array(image.data[:, :, :3], copy=True)
+
+    def _query(self):
+        """The render SceneGraph's QueryObject, its geometry posed from `plant_context`."""
+        state = self.plant.GetPositionsAndVelocities(self.plant_context)
+        if self._fixed_state is None or not np.array_equal(state, self._fixed_state):
+            self._state_input.FixValue(self.context, state)
+            self._fixed_state = state
+        return self.scene_graph.get_query_output_port().Eval(self.sg_context)
 
     def body_label(self, body) -> int:
         """The render label Drake's plant gives a body's geometries (its body index)."""
@@ -400,8 +416,7 @@ class SceneRenderer:
     def pixel_counts(self, sample: SceneSample, items) -> list[int]:
         """Pixels of each item in the current pose's label image, in full-resolution pixels
         (counted on a half-resolution label image, x 4)."""
-        query = self.scene_graph.get_query_output_port().Eval(self.sg_context)
-        image = query.RenderLabelImage(self.label_camera, self.scene_graph.world_frame_id(),
+        image = self._query().RenderLabelImage(self.label_camera, self.scene_graph.world_frame_id(),
                                        self.X_WC(sample.instance))
         values, counts = np.unique(image.data[:, :, 0], return_counts=True)
         table = dict(zip(values.tolist(), counts.tolist()))
