@@ -21,14 +21,17 @@ build_fetch_station returns the Diagram in a FetchStation holder with the plant,
 camera and the bodies, as diagrams/g1/station.py's build_g1_station does (a Diagram
 subclass that keeps its subsystems in Python attributes is never freed).
 
+Settings: the scenario's `plant`, `control_period`, `camera` and `gains`, which start from
+models/fetch/fetch_station.yaml (models/fetch/config.py: FetchStationConfig).
+
 Physics: MultibodyPlant from the scenario's MultibodyPlantConfig (discrete SAP,
 hydroelastic contact with point-contact fallback). The base is dynamic, on PD actuators of
 its x / y / yaw joints (not kinematic). Furniture and walls are welded boxes (one body per
 piece, so the label image tells them apart); objects are free bodies: the task's target
 rigid-hydroelastic (a patch against the compliant finger pads) standing on four point-contact
 feet, the others point contact (diagrams/fetch/world.py: add_objects); grasps are contact
-grasps (see systems/fetch/arm.py). The step is 1/150 s (scenarios/fetch/schema.py:
-default_plant_config says why).
+grasps (see systems/fetch/arm.py). The step is 1/150 s (models/fetch/fetch_station.yaml
+says why).
 Self-collisions of the robot are filtered.
 
 (No `from __future__ import annotations` here: pydrake's yaml_load_typed needs the
@@ -47,10 +50,11 @@ from pydrake.systems.sensors import ApplyCameraConfig, RgbdSensor
 
 from diagrams.fetch.world import add_home, add_objects, object_initial_pose
 from models import render_world
+from models.fetch.config import FetchGains
 from models.fetch.robot import ARM8, CARRY, add_fetch, make_control_plant
 from models.render_world import RenderWorld
 from scenarios.fetch.homes import Episode
-from scenarios.fetch.schema import FetchGains, FetchScenario
+from scenarios.fetch.schema import FetchScenario
 from skills.fetch.geometry import Intrinsics
 from systems.fetch.gravity_compensation import FetchGravityCompensation
 

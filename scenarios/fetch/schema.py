@@ -8,7 +8,6 @@ scenario dataclasses' field types as real types, not strings.)
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pydrake.common.schema import Transform
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
@@ -25,17 +24,13 @@ from common.validation import (
     string,
     vector,
 )
+from models.fetch.config import FetchGains, load_station_config
 
 SCENARIO_DIR = REPO / "scenarios" / "fetch"
 
 
 
 # ----------------------------------------------------------------------------------------------
-# The head camera's mounting frame (scoped name in the plant: Parser scope "fetch", model
-# "fetch"): the MJCF's optical frame (+z forward, +x right, +y down).
-HEAD_CAMERA_FRAME = "fetch::fetch::head_camera_rgb_optical_frame"
-
-
 AGENT_KINDS = ("expert", "replay", "embedded", "hf", "openai")
 # Options each kind accepts after its target ("key=value", comma-separated).
 AGENT_OPTIONS = {
@@ -96,52 +91,9 @@ def parse_agent_spec(text: str, *, file: str = "--agent", field: str = "agent") 
     return AgentSpec(kind, target, tuple(options))
 
 
-def default_head_camera() -> CameraConfig:
-    """Drake's CameraConfig for the head RGB-D camera (applied with ApplyCameraConfig):
-    640 x 480, vertical field of view 50 deg (the MJCF's head_camera_rgb fovy), clipping
-    0.05 .. 15 m, depth range 0.05 .. 10 m, the station's VTK renderer "vtk". The images
-    reach the systems through ports; nothing is published over LCM."""
-    return CameraConfig(
-        name="head_camera", width=640, height=480, focal=CameraConfig.FovDegrees(y=50.0),
-        clipping_near=0.05, clipping_far=15.0, z_near=0.05, z_far=10.0,
-        X_PB=Transform(base_frame=HEAD_CAMERA_FRAME), renderer_name="vtk", rgb=True, depth=True, label=True)
-
-
-def default_plant_config() -> MultibodyPlantConfig:
-    """Discrete plant (SAP) at 1/150 s (6.7 ms) with hydroelastic contact and point-contact
-    fallback.
-
-    The largest step tried that keeps the expert's grasps: at 10 ms held objects turn in
-    the grasp and small ones tip over when released (46/52 strict with the rigid target;
-    sap_near_rigid_threshold 0.1 at 10 ms: 32/40), at 5 ms it is about 1.15x slower
-    (issue 13 §5, README)."""
-    return MultibodyPlantConfig(time_step=1 / 150, discrete_contact_approximation="sap",
-                                contact_model="hydroelastic_with_fallback")
-
-
-
-@dataclass(kw_only=True)
-class FetchGains:
-    # PD gains of the plant's actuators (PdControllerGains), per group.
-    # Base x / y prismatic joints [N/m, N s/m].
-    base_kp: float = 2.0e4
-    base_kd: float = 4.0e3
-    # Base yaw [N m/rad, N m s/rad].
-    yaw_kp: float = 4.0e3
-    yaw_kd: float = 1.0e3
-    # Torso lift [N/m, N s/m].
-    torso_kp: float = 2.0e4
-    torso_kd: float = 2.0e3
-    # Arm joints shoulder_pan .. wrist_roll [N m/rad, N m s/rad].
-    arm_kp: list[float] = field(default_factory=lambda: [600.0, 600.0, 400.0, 400.0, 200.0, 200.0, 100.0])
-    arm_kd: list[float] = field(default_factory=lambda: [60.0, 60.0, 40.0, 40.0, 20.0, 20.0, 10.0])
-    # Head pan / tilt.
-    head_kp: float = 40.0
-    head_kd: float = 4.0
-    # Fingers [N/m, N s/m]; the closing force saturates at the URDF effort limit (60 N).
-    finger_kp: float = 2000.0
-    finger_kd: float = 40.0
-
+def _station_default(name: str):
+    """A field's default: the Fetch station's value (models/fetch/fetch_station.yaml)."""
+    return field(default_factory=lambda: getattr(load_station_config(), name))
 
 
 @dataclass(kw_only=True)
@@ -156,17 +108,19 @@ class FetchScenario:
     # "generated": a seeded home (scenarios/fetch/homes.make_episode); "single_table": the
     # one-room skill-test scene (a table and a shelf, one mug), for fast smoke runs.
     layout: str = "generated"
+    # The station's settings, each starting from models/fetch/fetch_station.yaml
+    # (models/fetch/config.py: FetchStationConfig) and overridable field by field here.
     # The world plant (Drake's MultibodyPlantConfig, applied with AddMultibodyPlant):
     # discrete time step [s], SAP, hydroelastic contact with point-contact fallback.
-    plant: MultibodyPlantConfig = field(default_factory=default_plant_config)
+    plant: MultibodyPlantConfig = _station_default("plant")
     # Sample period of the controllers' commands to the plant (desired state, gravity
     # feed-forward) [s].
-    control_period: float = 0.01
+    control_period: float = _station_default("control_period")
     # Head RGB-D camera (Drake's CameraConfig, applied with ApplyCameraConfig); the scene
     # frames are rendered with it too. YAML: e.g. `camera: {width: 320, height: 240}`.
-    camera: CameraConfig = field(default_factory=default_head_camera)
+    camera: CameraConfig = _station_default("camera")
     # PD gains of every actuated joint.
-    gains: FetchGains = field(default_factory=FetchGains)
+    gains: FetchGains = _station_default("gains")
     # Agent (AGENT_SPEC_HELP): "embedded[:WEIGHTS]" (the network trained here, deciding from
     # the Observation; the default since it met issue 14's episode goals), "expert" (scripted,
     # reads ground truth), "replay" (replies from `replies`), "hf:DIR[,options]" (a local
