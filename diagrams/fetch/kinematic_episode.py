@@ -180,7 +180,7 @@ def run_kinematic_episode(*, episode: Episode, scenario: FetchScenario,
     renderer = KinematicRenderer(episode=episode, scenario=scenario, kinematics=kin)
     world = renderer.world
     grid = OccupancyGrid(home=episode.home)
-    nav = NavParams(speed=scenario.nav_speed, yaw_rate=scenario.nav_yaw_rate)
+    nav = NavParams(nav_speed=scenario.nav_speed, nav_yaw_rate=scenario.nav_yaw_rate)
     planner = GridPlanner(grid=grid, res=nav.plan_res, wall_clearance=nav.wall_clearance,
                           wall_penalty=nav.wall_penalty, goal_wall_clearance=nav.goal_wall_clearance,
                           goal_slack=nav.goal_slack)

@@ -106,7 +106,7 @@ def build_fetch_pipeline(*, episode: Episode, scenario: FetchScenario, policy=No
     control_plant = make_control_plant()
     kinematics = FetchKinematics(plant=control_plant)
     grid = OccupancyGrid(home=episode.home)
-    nav_params = NavParams(speed=scenario.nav_speed, yaw_rate=scenario.nav_yaw_rate)
+    nav_params = NavParams(nav_speed=scenario.nav_speed, nav_yaw_rate=scenario.nav_yaw_rate)
     planner = GridPlanner(grid=grid, res=nav_params.plan_res, wall_clearance=nav_params.wall_clearance,
                           wall_penalty=nav_params.wall_penalty, goal_wall_clearance=nav_params.goal_wall_clearance,
                           goal_slack=nav_params.goal_slack)

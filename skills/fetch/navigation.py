@@ -19,9 +19,10 @@ from skills.fetch.types import BaseSegment
 
 @dataclass(frozen=True, kw_only=True)
 class NavParams:
-    # Cruise speed [m/s] and yaw rate [rad/s] of the base trajectory.
-    speed: float = 0.6
-    yaw_rate: float = 1.2
+    # Cruise speed [m/s] and yaw rate [rad/s] of the base trajectory (a scenario's
+    # nav_speed / nav_yaw_rate: the same names from the YAML on).
+    nav_speed: float = 0.6
+    nav_yaw_rate: float = 1.2
     # Planning graph cell size [m] (a multiple of the occupancy grid's 0.05 m; coarser grids
     # lose the narrow free bands in front of furniture that stands near a wall).
     plan_res: float = 0.05
@@ -264,15 +265,15 @@ def make_segments(t0: float, start_pose, waypoints, final_yaw: float, p: NavPara
         if dist < 1e-3:
             continue
         heading = yaw + _wrap(math.atan2(dy, dx) - yaw)
-        dt = max(0.2, 1.5 * abs(heading - yaw) / p.yaw_rate)
+        dt = max(0.2, 1.5 * abs(heading - yaw) / p.nav_yaw_rate)
         segs.append(BaseSegment(t0=t, t1=t + dt, start=(x, y, yaw), end=(x, y, heading)))
         t += dt
-        dt = max(0.3, 1.5 * dist / p.speed)
+        dt = max(0.3, 1.5 * dist / p.nav_speed)
         segs.append(BaseSegment(t0=t, t1=t + dt, start=(x, y, heading), end=(float(w[0]), float(w[1]), heading)))
         t += dt
         x, y, yaw = float(w[0]), float(w[1]), heading
     target_yaw = yaw + _wrap(final_yaw - yaw)
-    dt = max(0.2, 1.5 * abs(target_yaw - yaw) / p.yaw_rate)
+    dt = max(0.2, 1.5 * abs(target_yaw - yaw) / p.nav_yaw_rate)
     segs.append(BaseSegment(t0=t, t1=t + dt, start=(x, y, yaw), end=(x, y, target_yaw)))
     return tuple(segs)
 
