@@ -1,20 +1,21 @@
 """One Fetch episode as data: `FetchRunSpec` is the scenario, the seed and every option a user
 can give (`app.py run`, `app.py eval` and the benchmarks all build one and hand it to
-`diagrams.fetch.run.run`). `as_dict()` / `from_dict` are its form in an evaluation report;
+`diagrams.fetch.run.run`). `as_dict()` / `from_dict` are its form in an evaluation report (diagrams/spec_form.py);
 `check()` raises the one-line UserError of a bad option before anything is built.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 from common.errors import UserError
 from common.options import MAX_STEPS_MAX, check_int, check_seed
+from diagrams.spec_form import ReportForm
 
 ROBOT = "fetch"
 
 
 @dataclass(frozen=True, kw_only=True)
-class FetchRunSpec:
+class FetchRunSpec(ReportForm):
     # fetch/NAME or the path of a scenario YAML file.
     scenario: str
     # Episode seed: which home, objects and instruction (None: the scenario's own).
@@ -25,22 +26,6 @@ class FetchRunSpec:
     max_steps: int | None = None
 
     robot = ROBOT
-
-    def as_dict(self) -> dict:
-        out = {"robot": ROBOT, "scenario": self.scenario}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name != "scenario" and value is not None:
-                out[f.name] = int(value) if f.name in ("seed", "max_steps") else value
-        return out
-
-    @classmethod
-    def from_dict(cls, d: dict) -> FetchRunSpec:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known - {"robot"})
-        if unknown:
-            raise UserError(f"Fetch run spec: unknown field {unknown[0]!r}")
-        return cls(**{k: v for k, v in d.items() if k in known})
 
     def check(self):
         """The one-line errors of a bad option or scenario; returns the loaded scenario

@@ -2,17 +2,17 @@
 (`app.py run`, `app.py eval`, `calibrate` and the benchmarks all build one and hand it to
 `diagrams.g1.run.run`).
 
-`as_dict()` is the spec's form in an evaluation report (`"robot": "g1"` plus the fields that
-differ from their defaults, sequences as lists); `from_dict` reads it back. `check()` raises
+`as_dict()` / `from_dict` are its form in an evaluation report (diagrams/spec_form.py). `check()` raises
 the one-line UserError a bad option would raise during the run, before anything is built.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 from common.envelope import D_MAX, K_MAX, check_gain_vector, check_gripper_angle
 from common.errors import UserError
 from common.options import check_duration, check_seed
+from diagrams.spec_form import ReportForm
 
 ROBOT = "g1"
 
@@ -54,7 +54,7 @@ def parse_pins(gains: list[str] | tuple[str, ...] | None, angles: list[str] | tu
 
 
 @dataclass(frozen=True, kw_only=True)
-class G1RunSpec:
+class G1RunSpec(ReportForm):
     """One G1 run. Perception reads the head camera with `vlm` (default: the embedded model)
     unless a label is pinned (`label`, or `pin_label`: the scenario's ground-truth label, to
     evaluate control alone)."""
@@ -85,27 +85,6 @@ class G1RunSpec:
             object.__setattr__(self, name, tuple(getattr(self, name) or ()))
 
     robot = ROBOT
-
-    # -- report form ----------------------------------------------------------------------------
-    def as_dict(self) -> dict:
-        out = {"robot": ROBOT, "scenario": self.scenario}
-        if self.seed is not None:
-            out["seed"] = int(self.seed)
-        for f in fields(self):
-            if f.name in ("scenario", "seed"):
-                continue
-            value = getattr(self, f.name)
-            if value != f.default:
-                out[f.name] = list(value) if isinstance(value, tuple) else value
-        return out
-
-    @classmethod
-    def from_dict(cls, d: dict) -> G1RunSpec:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known - {"robot"})
-        if unknown:
-            raise UserError(f"G1 run spec: unknown field {unknown[0]!r}")
-        return cls(**{k: v for k, v in d.items() if k in known})
 
     # -- what the run reads ---------------------------------------------------------------------
     def check(self):
