@@ -17,6 +17,7 @@ import json
 import time
 from pathlib import Path
 
+from common.jsonio import append_jsonl
 from common.paths import REPO
 
 
@@ -109,7 +110,7 @@ def main() -> int:
         for seed in args.seeds:
             row = run_seed(seed, scenario)
             with open(rows_file, "a") as fh:
-                fh.write(json.dumps(row) + "\n")
+                append_jsonl(fh, row)
             print(f"seed {seed}: done", flush=True)
     rows = [json.loads(line) for line in rows_file.read_text().splitlines() if line.strip()]
     text = table(rows)

@@ -48,8 +48,6 @@ wrong-decision counts and one record per sample).
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 from collections import Counter
@@ -57,6 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.jsonio import write_json
 from common.paths import REPO as ROOT
 from vlm.fetch.metrics import IOU_THRESHOLD, affordance, decision_correct, iou  # noqa: F401 (re-exported)
 
@@ -290,11 +289,7 @@ def main(argv=None, *, policy=None) -> int:
               "limit": args.limit, "perturb": args.perturb, "skipped_invalid_gold": skipped, "iou_threshold": IOU_THRESHOLD,
               "camera_size": list(CAMERA_SIZE), "wall_seconds": round(wall, 2), "metrics": metrics,
               "reference": REFERENCE, "table": md, "wrong_decisions": wrong, "samples": records}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps(report, indent=1) + "\n")
-    os.replace(tmp, out)
+    out = write_json(args.out, report, indent=1)
     print(md)
     print(wrong_line(wrong))
     print(f"{len(records)} samples ({skipped} skipped: invalid gold action) in {wall:.1f} s; wrote {out}")

@@ -37,7 +37,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from common.errors import UserError
-from common.jsonio import dumps, to_jsonable
+from common.jsonio import dumps, to_jsonable, write_json
 
 log = logging.getLogger(__name__)
 
@@ -208,12 +208,8 @@ def load_report(path: Path) -> dict:
 
 
 def write_report(path: Path, report: dict) -> None:
-    """Writes atomically (a temporary file beside it, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(dumps(report, indent=1) + "\n")
-    os.replace(tmp, path)
+    """Writes atomically (common/jsonio.write_json)."""
+    write_json(path, report, indent=1)
 
 
 def evaluate(specs: Iterable[dict], worker: Callable[[dict], dict], *, workers: int = 1,

@@ -9,15 +9,24 @@ says so in a top-level `"non_finite"` list naming each field by its path, e.g.
 top-level values (lists) cannot carry the note; the paths are logged as a warning instead.
 
 - `dumps(obj, *, indent=None, default=None) -> str`
-- `write_json(path, obj, *, indent=2, default=None)`: the file ends in a newline.
+- `write_json(path, obj, *, indent=2, default=None, newline=True)`: atomic; the file ends
+  in a newline unless `newline=False`.
 - `append_jsonl(fh, obj, *, default=None)`: one line to an open text file.
+
+Every file is written atomically (`atomic_open`): into a temporary file beside it, flushed
+to disk, then renamed over it, so a reader (or a concurrent writer) sees the old file or
+the whole new one, never half of one; a failure leaves the old file and no temporary file.
+`write_text_atomic` does the same for other text.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
-from collections.abc import Callable
+import os
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path, PurePath
 from typing import Any
 
@@ -98,12 +107,43 @@ def dumps(obj, *, indent: int | None = None, default: Callable[[Any], Any] | Non
     return json.dumps(annotated(obj, default=default), indent=indent, allow_nan=False)
 
 
-def write_json(path, obj, *, indent: int | None = 2, default: Callable[[Any], Any] | None = None) -> Path:
-    """Writes `obj` to `path` as valid JSON plus a newline; creates the parent directory."""
+@contextlib.contextmanager
+def atomic_open(path, mode: str = "w", *, encoding: str | None = "utf-8") -> Iterator[Any]:
+    """An open file whose content replaces `path` only when the block ends without an error
+    (temporary file beside `path`, fsync, os.replace); on an error the temporary file is
+    removed and `path` is untouched. Creates the parent directory. `mode` "w" (text, in
+    `encoding`) or "wb"."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_open: mode must be 'w' or 'wb', got {mode!r}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(dumps(obj, indent=indent, default=default) + "\n")
+    # Unique per process and thread: concurrent writers never share a temporary file.
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        with open(tmp, mode, encoding=encoding if mode == "w" else None) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text_atomic(path, text: str, *, encoding: str = "utf-8") -> Path:
+    """Writes `text` to `path` atomically (see `atomic_open`)."""
+    path = Path(path)
+    with atomic_open(path, "w", encoding=encoding) as fh:
+        fh.write(text)
     return path
+
+
+def write_json(path, obj, *, indent: int | None = 2, default: Callable[[Any], Any] | None = None,
+               newline: bool = True) -> Path:
+    """Writes `obj` to `path` atomically as valid JSON, plus a newline unless `newline` is
+    False; creates the parent directory. `obj` is serialized before anything is written, so
+    an object that cannot be serialized leaves the old file as it was."""
+    text = dumps(obj, indent=indent, default=default) + ("\n" if newline else "")
+    return write_text_atomic(path, text)
 
 
 def append_jsonl(fh, obj, *, default: Callable[[Any], Any] | None = None) -> None:

@@ -22,11 +22,11 @@ import os
 import re
 import shutil
 import tempfile
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 
 from common.errors import UserError
+from common.jsonio import atomic_open, write_json
 from common.paths import REPO
 
 PYBULLET_DATA = "pybullet_data"   # the package name in package:// URIs
@@ -62,18 +62,6 @@ def cache_root() -> Path:
     return REPO / "out" / "assets_cache" / f"pybullet-{PYBULLET_VERSION}"
 
 
-def atomic_write(path: Path, write) -> None:
-    """Calls write(tmp_path), then renames tmp_path to `path`: concurrent builders never see
-    half a file (the last rename wins; every writer writes the same bytes)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def opaque_textures_path() -> Path:
     """The package directory of OPAQUE: RGB copies of OPAQUE_TEXTURES (built if missing)."""
     from PIL import Image
@@ -88,7 +76,8 @@ def opaque_textures_path() -> Path:
             raise UserError(f"pybullet_data: {src}: missing; reinstall pybullet=={PYBULLET_VERSION}")
         with Image.open(src) as im:
             rgb = im.convert("RGB")
-        atomic_write(out, lambda tmp: rgb.save(tmp, format="PNG"))
+        with atomic_open(out, "wb") as fh:  # concurrent builders never see half a file
+            rgb.save(fh, format="PNG")
     return root
 
 
@@ -400,7 +389,7 @@ def distractor_cache(root: Path | None = None, specs: list[AssetSpec] | None = N
             tmp = Path(tempfile.mkdtemp(prefix=f".{spec.name}.", dir=root))
             try:
                 entry = _convert(spec, data, tmp)
-                (tmp / "entry.json").write_text(json.dumps(entry, indent=1), encoding="utf-8")
+                write_json(tmp / "entry.json", entry, indent=1, newline=False)
                 try:  # a directory only ever appears complete, by this rename
                     os.rename(tmp, final)
                 except OSError:  # another process renamed its copy first: use that one
@@ -417,7 +406,7 @@ def distractor_cache(root: Path | None = None, specs: list[AssetSpec] | None = N
     counts = {split: sum(e["split"] == split for e in kept) for split in ("train", "test")}
     print(f"distractors: {len(kept)} of {len(specs)} load and render in Drake "
           f"(train {counts['train']}, test {counts['test']}); cache {root}")
-    atomic_write(manifest, lambda tmp: tmp.write_text(json.dumps({"assets": kept}, indent=1), encoding="utf-8"))
+    write_json(manifest, {"assets": kept}, indent=1, newline=False)
     return manifest
 
 

@@ -28,13 +28,13 @@ the camera's image at run time (so training and running see the same pixels).
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from common.errors import UserError
+from common.jsonio import atomic_open, write_json
 
 FORMAT = "owmm-fetch-decisions/1"
 IMAGE_SIZE = (160, 120)  # stored (W, H)
@@ -119,14 +119,13 @@ class DatasetWriter:
             return
         name = f"shard_{len(self.shards):05d}.npz"
         w, h = self.image_size
-        tmp = self.dir / (name + ".tmp.npz")
-        np.savez_compressed(
-            tmp, frames=np.stack(p.frames),
-            ego=np.stack(p.ego) if p.ego else np.zeros((0, h, w, 3), np.uint8),
-            ego_depth=np.stack(p.depth) if p.depth else np.zeros((0, h, w), np.float16),
-            episode=np.asarray(p.episode, np.int32), perm=np.asarray(p.perm, np.int8).reshape(-1, NUM_FRAMES),
-            meta=np.asarray(json.dumps({"episodes": p.episodes, "samples": p.samples})))
-        os.replace(tmp, self.dir / name)
+        with atomic_open(self.dir / name, "wb") as fh:
+            np.savez_compressed(
+                fh, frames=np.stack(p.frames),
+                ego=np.stack(p.ego) if p.ego else np.zeros((0, h, w, 3), np.uint8),
+                ego_depth=np.stack(p.depth) if p.depth else np.zeros((0, h, w), np.float16),
+                episode=np.asarray(p.episode, np.int32), perm=np.asarray(p.perm, np.int8).reshape(-1, NUM_FRAMES),
+                meta=np.asarray(json.dumps({"episodes": p.episodes, "samples": p.samples})))
         self.shards.append(name)
         self._p = _Pending()
 
@@ -135,9 +134,7 @@ class DatasetWriter:
         manifest = {"format": FORMAT, "split": self.split, "episodes": self.n_episodes,
                     "decisions": self.n_decisions, "image_size": list(self.image_size),
                     "shards": self.shards, "generator": generator or {}}
-        tmp = self.dir / "manifest.json.tmp"
-        tmp.write_text(json.dumps(manifest, indent=1))
-        os.replace(tmp, self.dir / "manifest.json")
+        write_json(self.dir / "manifest.json", manifest, indent=1, newline=False)
         return manifest
 
 
