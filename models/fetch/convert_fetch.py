@@ -22,23 +22,25 @@ inertia (4 kg, 0.1 kg m^2, a MuJoCo stabiliser) is replaced by the real Fetch fi
 (0.08 kg); damping and effort limits follow the published Fetch URDF (fetch_ros) where it
 has them, the MJCF's mocap-era dampings (1e11, 1e7) are dropped.
 
-Run: `python models/fetch/convert_fetch.py` (or import and call `ensure_fetch_urdf()`).
+Run: `python -m models.fetch.convert_fetch` (or import and call `ensure_fetch_urdf()`).
 """
 from __future__ import annotations
 
-import math
-import os
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis, Quaternion
+from pydrake.math import RollPitchYaw, RotationMatrix
+
+from common.jsonio import write_text_atomic
 
 HERE = Path(__file__).resolve().parent
 GENERATED = HERE / "generated"
 URDF_PATH = GENERATED / "fetch.urdf"
 # Bump when the output format changes so stale generated files are rebuilt.
-FORMAT_VERSION = "5"
+FORMAT_VERSION = "6"
 
 # Effort limits [N or N m] and joint damping [N s/m or N m s/rad]. Arm/head/torso values are
 # those of the published Fetch URDF (fetch_ros/fetch_description); base values are ours.
@@ -95,40 +97,27 @@ def _floats(text: str | None, default) -> np.ndarray:
 
 
 def _quat_to_R(q) -> np.ndarray:
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    """MuJoCo quaternion (w, x, y, z; any non-zero norm) -> rotation matrix."""
+    q = np.asarray(q, dtype=float)
+    return RotationMatrix(Quaternion(q / np.linalg.norm(q))).matrix()
 
 
 def _euler_xyz_to_R(e) -> np.ndarray:
-    # MuJoCo default eulerseq "xyz" (intrinsic x, then y, then z).
+    """MuJoCo's default eulerseq "xyz" (intrinsic x, then y, then z) -> rotation matrix."""
     a, b, c = e
-    Rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
-    Ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
-    Rz = np.array([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
-    return Rx @ Ry @ Rz
+    return (RotationMatrix.MakeXRotation(a) @ RotationMatrix.MakeYRotation(b)
+            @ RotationMatrix.MakeZRotation(c)).matrix()
 
 
 def _axis_angle_R(axis, angle) -> np.ndarray:
     k = np.asarray(axis, dtype=float)
-    k = k / np.linalg.norm(k)
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
+    return RotationMatrix(AngleAxis(angle, k / np.linalg.norm(k))).matrix()
 
 
 def _R_to_rpy(R) -> tuple[float, float, float]:
-    # URDF rpy: R = Rz(yaw) Ry(pitch) Rx(roll).
-    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
-    if abs(math.cos(pitch)) > 1e-9:
-        roll = math.atan2(R[2, 1], R[2, 2])
-        yaw = math.atan2(R[1, 0], R[0, 0])
-    else:
-        roll = math.atan2(-R[1, 2], R[1, 1])
-        yaw = 0.0
-    return roll, pitch, yaw
+    """URDF rpy: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    rpy = RollPitchYaw(RotationMatrix(np.asarray(R, dtype=float)))
+    return rpy.roll_angle(), rpy.pitch_angle(), rpy.yaw_angle()
 
 
 def _origin(p, R) -> str:
@@ -338,11 +327,7 @@ def ensure_fetch_urdf() -> Path:
     stamp = GENERATED / ".format"
     if URDF_PATH.exists() and stamp.exists() and stamp.read_text().strip() == FORMAT_VERSION:
         return URDF_PATH
-    GENERATED.mkdir(parents=True, exist_ok=True)
-    text = build_urdf()
-    tmp = URDF_PATH.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, URDF_PATH)
+    write_text_atomic(URDF_PATH, build_urdf())
     stamp.write_text(FORMAT_VERSION)
     return URDF_PATH
 
