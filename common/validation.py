@@ -281,3 +281,132 @@ def boolean(x: Any, *, file: str, field: str) -> bool:
     if not isinstance(x, bool):
         raise error(file, field, f"must be true or false, got {_brief(x)}")
     return x
+
+
+# ---------------------------------------------------------------------------- typed files
+
+
+def load_typed(path: Path | str, schema, *, file: str | None = None, require_all: bool = False,
+               overrides: dict | None = None):
+    """The YAML file `path` as an instance of `schema` (a dataclass whose field types
+    pydrake's yaml_load_typed reads), or one UserError line "FILE: FIELD: what is wrong".
+
+    The file is read as UTF-8 and parsed (`read_yaml`); root keys starting with "_" are
+    templates (anchors) and are dropped, as pydrake's yaml_load does. Then `check_types`
+    (no coercion, no unknown fields), then yaml_load_typed; a conversion error is turned
+    into a line naming the field (`_first_bad_field`). With `require_all`, every field of
+    the schema's dataclasses must be given (the top level must then be a mapping); Drake's
+    own config structs keep Drake's defaults for what is not given. `overrides` {field:
+    value} then replace top-level fields (each value converted to the field's type)."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    path = Path(path)
+    file = file or shown(path)
+    raw = read_yaml(path, file=file)
+    if isinstance(raw, dict):
+        raw = {k: v for k, v in raw.items() if not (isinstance(k, str) and k.startswith("_"))}
+    if require_all and not isinstance(raw, dict):
+        raise UserError(f"{file}: top level: expected a mapping, got {raw!r}")
+    if raw is not None:
+        check_types(schema, raw, file=file)
+    if require_all:  # a missing field is no conversion error: look for it before loading
+        bad = _first_bad_field(schema, raw, "", path=path, require_all=True)
+        if bad is not None:
+            raise UserError(f"{file}: {bad}")
+    try:
+        value = yaml_load_typed(schema=schema, filename=str(path))
+    except Exception as e:  # noqa: BLE001 - any conversion error is the file's
+        bad = _first_bad_field(schema, raw, "", path=path, require_all=require_all)
+        raise UserError(f"{file}: {bad or one_line(e) or type(e).__name__}") from None
+    for key, new in (overrides or {}).items():
+        if not hasattr(value, key):
+            raise UserError(f"{file}: unknown field {key!r}")
+        setattr(value, key, type(getattr(value, key))(new))
+    return value
+
+
+def _first_bad_field(schema, raw, where: str, *, path: Path, require_all: bool) -> str | None:
+    """The first field of `raw` that yaml_load_typed rejects for `schema`, as
+    "field.path: reason" (Drake's conversion errors name only the leaf, if anything),
+    descending into dataclasses and lists of them; with `require_all` also the first field
+    of a dataclass that is not given ("field.path: missing"). A Drake config struct at the
+    top level is checked whole by Drake's loader, then field by field."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    fields = schema_fields(schema)
+    if fields is None:
+        return None
+    if not isinstance(raw, dict):
+        return f"{where or 'top level'}: expected a mapping, got {raw!r}"
+    for key, value in raw.items():
+        name = f"{where}.{key}" if where else str(key)
+        if key not in fields:
+            return f"{name}: unknown field (known: {', '.join(fields)})"
+        kind = fields[key]
+        try:
+            if dataclasses.is_dataclass(kind):
+                inner = _first_bad_field(kind, value, name, path=path, require_all=require_all)
+                if inner:
+                    return inner
+            elif schema_fields(kind) is not None and not where:  # a Drake config struct
+                inner = _first_bad_drake_field(kind, value, name, path=path, key=key)
+                if inner:
+                    return inner
+                continue
+            elif typing.get_origin(kind) is list and isinstance(value, list):
+                (elem,) = typing.get_args(kind)
+                if not dataclasses.is_dataclass(elem):
+                    inner = _first_bad_item(schema, key, value, name)
+                    if inner:
+                        return inner
+                for i, item in enumerate(value if dataclasses.is_dataclass(elem) else ()):
+                    inner = _first_bad_field(elem, item, f"{name}[{i}]", path=path, require_all=require_all)
+                    if inner:
+                        return inner
+            yaml_load_typed(schema=schema, data=yaml.safe_dump({key: value}))
+        except Exception as e:  # noqa: BLE001 - any conversion error is the file's
+            return f"{name}: {one_line(e)}"
+    if require_all and dataclasses.is_dataclass(schema):
+        missing = [f.name for f in dataclasses.fields(schema) if f.name not in raw]
+        if missing:
+            return f"{where + '.' if where else ''}{missing[0]}: missing"
+    return None
+
+
+def _first_bad_item(schema, key: str, value: list, name: str) -> str | None:
+    """The first item of the list field `key` that yaml_load_typed rejects, as
+    "name[i]: bad value ..." (None when the whole list loads)."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    try:
+        yaml_load_typed(schema=schema, data=yaml.safe_dump({key: value}))
+        return None
+    except Exception:  # noqa: BLE001 - any conversion error is the file's
+        pass
+    for i, item in enumerate(value):
+        try:
+            yaml_load_typed(schema=schema, data=yaml.safe_dump({key: [item]}))
+        except Exception:  # noqa: BLE001 - any conversion error is the file's
+            return f"{name}[{i}]: bad value {item!r}"
+    return None
+
+
+def _first_bad_drake_field(schema, raw, name: str, *, path: Path, key: str) -> str | None:
+    """Checks a Drake config struct (the top-level field `key` of the file) with Drake's
+    own loader; on an error, finds the sub-field (Drake's messages do not always name it)."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    try:
+        yaml_load_typed(schema=schema, filename=str(path), child_name=key)
+        return None
+    except Exception as e:  # noqa: BLE001 - any conversion error is the file's
+        whole = one_line(e)
+    if isinstance(raw, dict):
+        for sub, value in raw.items():
+            if isinstance(value, dict) and "_tag" in value:
+                continue  # a tagged variant (e.g. !FocalLength) does not round-trip through safe_dump
+            try:
+                yaml_load_typed(schema=schema, data=yaml.safe_dump({sub: value}))
+            except Exception as e:  # noqa: BLE001 - any conversion error is the file's
+                return f"{name}.{sub}: {one_line(e)}"
+    return f"{name}: {whole}"

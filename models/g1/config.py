@@ -3,38 +3,24 @@ reader of the file): the robot build, the PD actuators, the gripper, the plant (
 MultibodyPlantConfig), the head camera (Drake's CameraConfig), control, impedance,
 perception and the default posture.
 
-Loaded with pydrake's yaml_load_typed, after common/validation.py's checks (UTF-8, types
-without coercion) and before `check_values` (finite, positive gains and periods, sizes,
-the safety envelope for the default gains). A bad file ends in one line naming the file
+Loaded with common/validation.load_typed (UTF-8, types without coercion, every field
+given, then pydrake's yaml_load_typed), then checked by `check_values` (finite, positive
+gains and periods, sizes, the safety envelope for the default gains). A bad file ends in one line naming the file
 and the field (``models/g1/g1_station.yaml: control.diff_ik_period: ...``).
 
 (No `from __future__ import annotations` here: yaml_load_typed needs the real types in
 the annotations.)
 """
 import copy
-import dataclasses
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 
 from common.errors import UserError
 from common.paths import REPO
-from common.validation import (
-    check_types,
-    integer,
-    number,
-    one_line,
-    read_yaml,
-    schema_fields,
-    shown,
-    string,
-    vector,
-)
+from common.validation import integer, load_typed, number, shown, string, vector
 
 STATION_CONFIG = REPO / "models" / "g1" / "g1_station.yaml"
 
@@ -165,64 +151,6 @@ class G1StationConfig:
     default_posture: dict[str, float] = field(default_factory=dict)
 
 
-def _first_bad_field(schema, raw, where: str, path: Path) -> str | None:
-    """The first field of `raw` that `schema` rejects, as "field.path: reason" (Drake's
-    conversion errors name only the leaf). Fields of this module's dataclasses must all
-    be present; Drake's own structs (top-level fields) are checked whole by Drake's loader
-    and keep Drake's defaults for what is not given."""
-    fields = schema_fields(schema)
-    if not isinstance(raw, dict):
-        return f"{where or 'top level'}: expected a mapping, got {raw!r}"
-    for key, value in raw.items():
-        name = f"{where}.{key}" if where else str(key)
-        if key not in fields:
-            return f"{name}: unknown field (known: {', '.join(fields)})"
-        kind = fields[key]
-        try:
-            if dataclasses.is_dataclass(kind):
-                inner = _first_bad_field(kind, value, name, path)
-                if inner:
-                    return inner
-            elif schema_fields(kind) is not None and not where:  # a Drake config struct
-                inner = _first_bad_drake_field(kind, value, name, path, key)
-                if inner:
-                    return inner
-                continue
-            elif typing.get_origin(kind) is list and isinstance(value, list):
-                (elem,) = typing.get_args(kind)
-                if dataclasses.is_dataclass(elem):
-                    for i, item in enumerate(value):
-                        inner = _first_bad_field(elem, item, f"{name}[{i}]", path)
-                        if inner:
-                            return inner
-            yaml_load_typed(schema=schema, data=yaml.safe_dump({key: value}))
-        except Exception as e:  # noqa: BLE001 - any conversion error is the file's
-            return f"{name}: {one_line(e)}"
-    missing = [f.name for f in dataclasses.fields(schema) if f.name not in raw]
-    if missing:
-        return f"{where + '.' if where else ''}{missing[0]}: missing"
-    return None
-
-
-def _first_bad_drake_field(schema, raw, name: str, path: Path, key: str) -> str | None:
-    """Checks a Drake config struct (a top-level field) with Drake's own loader; on an
-    error, finds the sub-field (Drake's messages do not always name it)."""
-    try:
-        yaml_load_typed(schema=schema, filename=str(path), child_name=key)
-        return None
-    except Exception as e:  # noqa: BLE001 - any conversion error is the file's
-        whole = one_line(e)
-    if isinstance(raw, dict):
-        for sub, value in raw.items():
-            if isinstance(value, dict) and "_tag" in value:
-                continue  # a tagged variant (e.g. !FocalLength) does not round-trip through safe_dump
-            try:
-                yaml_load_typed(schema=schema, data=yaml.safe_dump({sub: value}))
-            except Exception as e:  # noqa: BLE001
-                return f"{name}.{sub}: {one_line(e)}"
-    return f"{name}: {whole}"
-
-
 def load_station_config(path: Path = STATION_CONFIG) -> G1StationConfig:
     """models/g1/g1_station.yaml (or `path`) as a G1StationConfig; a bad file raises one
     UserError line naming the file and the field: the file is UTF-8, every field has its
@@ -238,19 +166,7 @@ def load_station_config(path: Path = STATION_CONFIG) -> G1StationConfig:
         key = None
     if key is not None and key in _CACHE:
         return copy.deepcopy(_CACHE[key])
-    raw = read_yaml(path, file=where)
-    if isinstance(raw, dict):  # as pydrake's yaml_load: root keys starting with "_" are templates
-        raw = {k: v for k, v in raw.items() if not (isinstance(k, str) and k.startswith("_"))}
-    if not isinstance(raw, dict):
-        raise UserError(f"{where}: top level: expected a mapping, got {raw!r}")
-    check_types(G1StationConfig, raw, file=where)
-    bad = _first_bad_field(G1StationConfig, raw, "", path)
-    if bad is not None:
-        raise UserError(f"{where}: {bad}")
-    try:
-        cfg = yaml_load_typed(schema=G1StationConfig, filename=str(path))
-    except Exception as e:  # noqa: BLE001 - what the field check above did not catch
-        raise UserError(f"{where}: {one_line(e)}") from None
+    cfg = load_typed(path, G1StationConfig, file=where, require_all=True)
     check_values(cfg, file=where)
     if key is not None:
         _CACHE.clear()

@@ -9,22 +9,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pydrake.common.schema import Transform
-from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 
 from common.errors import UserError
 from common.paths import REPO
-from common.validation import (
-    check_types,
-    integer,
-    number,
-    one_line,
-    read_yaml,
-    shown,
-    string,
-    vector,
-)
+from common.validation import integer, load_typed, number, shown, string, vector
 
 SCENARIO_DIR = REPO / "scenarios" / "fetch"
 
@@ -205,17 +195,7 @@ def load_scenario(path: str | Path, *, overrides: dict | None = None) -> FetchSc
     if not path.exists():
         raise UserError(f"{path}: no such scenario file")
     file = shown(path)
-    raw = read_yaml(path, file=file)
-    if raw is not None:
-        check_types(FetchScenario, raw, file=file)
-    try:
-        scenario = yaml_load_typed(schema=FetchScenario, filename=str(path))
-    except Exception as e:  # noqa: BLE001 - any conversion error is the file's
-        raise UserError(f"{file}: {one_line(e) or type(e).__name__}") from None
-    for key, value in (overrides or {}).items():
-        if not hasattr(scenario, key):
-            raise UserError(f"{file}: unknown field {key!r}")
-        setattr(scenario, key, type(getattr(scenario, key))(value))
+    scenario = load_typed(path, FetchScenario, file=file, overrides=overrides)
     check_values(scenario, file=file)
     return scenario
 

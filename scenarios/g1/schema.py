@@ -14,29 +14,17 @@ into `Instance.perturbation`, and only the station's world is changed by it.
 """
 
 import copy
-import dataclasses
 import functools
 import itertools
 import math
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
-from pydrake.common.yaml import yaml_load_typed
 
 from common.errors import UserError
 from common.paths import REPO
-from common.validation import (
-    check_types,
-    integer,
-    number,
-    optional_number,
-    read_yaml,
-    shown,
-    vector,
-)
+from common.validation import integer, load_typed, number, optional_number, shown, vector
 from models.g1.config import G1StationConfig, default_posture, load_station_config
 from scenarios.g1.perturbation import (
     OBSTACLE_NAME,
@@ -230,60 +218,12 @@ def load_scenario_file(path: Path) -> Scenario:
     within its arm's reach (`check_reach`)."""
     path = Path(path)
     where = shown(path)
-    raw = read_yaml(path, file=str(where))
-    if raw is not None:
-        check_types(Scenario, raw, file=str(where))
-    try:
-        scenario = yaml_load_typed(schema=Scenario, filename=str(path))
-    except Exception as e:  # noqa: BLE001 - any conversion error is the file's
-        # Find the field (Drake's messages name only the leaf, if anything); else keep the
-        # first line of Drake's message.
-        bad = _first_bad_field(Scenario, raw, "")
-        if bad is not None:
-            raise UserError(f"{where}: {bad}") from None
-        first = " ".join((str(e).strip().splitlines() or [type(e).__name__])[0].split())
-        raise UserError(f"{where}: {first}") from None
+    scenario = load_typed(path, Scenario, file=str(where))
     validate(scenario, path)
     # Where it came from, for errors found later (sample_instance); not a field.
     scenario._source = str(where)
     check_reach(scenario, file=str(where))
     return scenario
-
-
-
-def _first_bad_field(schema, raw, where: str) -> str | None:
-    """Finds the field of `raw` that `schema` rejects, descending into nested
-    dataclasses and lists of them, so errors name the field (yaml_load_typed's
-    conversion errors do not). Returns "field.path: message" or None."""
-    if not dataclasses.is_dataclass(schema) or not isinstance(raw, dict):
-        return None
-    fields = {f.name: f for f in dataclasses.fields(schema)}
-    hints = typing.get_type_hints(schema)
-    for key, value in raw.items():
-        name = f"{where}.{key}" if where else str(key)
-        if key not in fields:
-            return f"{name}: unknown field (known: {', '.join(fields)})"
-        kind = hints[key]
-        try:
-            yaml_load_typed(schema=schema, data=yaml.safe_dump({key: value}))
-        except Exception as e:  # noqa: BLE001 - any conversion error is the user's
-            inner = None
-            if dataclasses.is_dataclass(kind):
-                inner = _first_bad_field(kind, value, name)
-            elif typing.get_origin(kind) is list and isinstance(value, list):
-                (elem,) = typing.get_args(kind)
-                for i, item in enumerate(value):
-                    inner = _first_bad_field(elem, item, f"{name}[{i}]")
-                    if inner:
-                        break
-                    if not dataclasses.is_dataclass(elem):
-                        try:
-                            yaml_load_typed(schema=schema, data=yaml.safe_dump({key: [item]}))
-                        except Exception:  # noqa: BLE001
-                            inner = f"{name}[{i}]: bad value {item!r}"
-                            break
-            return inner or f"{name}: {' '.join(str(e).split())}"
-    return None
 
 
 
