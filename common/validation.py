@@ -15,6 +15,7 @@ numbers), and Drake's variant tags (`!FovDegrees {y: 50}` becomes a mapping with
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import re
 import typing
@@ -118,6 +119,16 @@ def load_yaml(text: str, *, file: str) -> Any:
         raise error(file, "", f"malformed YAML: {one_line(e)}") from None
     except (ValueError, TypeError, OverflowError) as e:  # e.g. a float too large
         raise error(file, "", f"malformed YAML: {one_line(e)}") from None
+
+
+def load_json(text: str, *, file: str) -> Any:
+    """Parses JSON text; a syntax error is one line "FILE:LINE:COL: malformed JSON: why"."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise UserError(f"{file}:{e.lineno}:{e.colno}: malformed JSON: {e.msg}") from None
+    except (ValueError, RecursionError) as e:  # e.g. an integer of more than 4300 digits
+        raise error(file, "", f"malformed JSON: {one_line(e)[:200]}") from None
 
 
 def read_yaml(path: Path | str, *, file: str | None = None) -> Any:

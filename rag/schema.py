@@ -19,7 +19,6 @@ This module imports neither torch nor FAISS, so validating a database is cheap.
 from __future__ import annotations
 
 import hashlib
-import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +29,7 @@ from common.envelope import D_MAX, K_MAX, check_gain_vector, check_gripper_angle
 from common.errors import UserError
 from common.paths import REPO
 from common.types import ARMS
-from common.validation import error, is_number
+from common.validation import decode_utf8, error, is_number, load_json, read_bytes
 
 REPO_ROOT = REPO
 DATABASE_DIR = REPO_ROOT / "databases"
@@ -189,21 +188,10 @@ class Database:
 
 
 def _read_json(path: Path) -> tuple[Any, str]:
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise UserError(f"{path}: file not found") from None
-    except OSError as e:
-        raise UserError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        data = json.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as e:
-        raise UserError(f"{path}: not UTF-8 text (byte {e.start})") from None
-    except json.JSONDecodeError as e:
-        raise UserError(f"{path}:{e.lineno}:{e.colno}: malformed JSON: {e.msg}") from None
-    except (ValueError, RecursionError) as e:  # e.g. an integer of more than 4300 digits
-        raise UserError(f"{path}: malformed JSON: {' '.join(str(e).split())[:200]}") from None
-    return data, hashlib.sha256(raw).hexdigest()
+    """(the file's JSON, the sha256 of its bytes); one-line errors naming the file."""
+    file = str(path)
+    raw = read_bytes(path, file=file)
+    return load_json(decode_utf8(raw, file=file), file=file), hashlib.sha256(raw).hexdigest()
 
 
 def _strict_numbers(values: Any, *, name: str, n: int | None, where: str) -> Any:

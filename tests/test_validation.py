@@ -573,3 +573,27 @@ def test_shipped_files_load_unchanged_through_the_strict_yaml_reader():
         assert load_yaml(path.read_text(), file=path.name) == yaml.safe_load(path.read_text())
     assert not math.isnan(load_yaml("x: 1e-3", file="f")["x"])
     assert load_yaml("x: 1e-3", file="f")["x"] == 0.001 and load_yaml("x: '1e-3'", file="f")["x"] == "1e-3"
+
+
+def test_every_typed_loader_names_the_file_and_the_field_of_a_drake_conversion_error(tmp_path):
+    # check_types passes a mapping for Drake's focal variant; Drake's loader rejects it,
+    # and the line names the field it rejected, not just Drake's message.
+    path = write(tmp_path, edited(QUICK, "    y: 50.0", "    y: 50.0\n    zz: 1"), "focal.yaml")
+    with pytest.raises(UserError) as e:
+        load_fetch(path)
+    one_line(e, "focal.yaml: camera: ", "zz")
+
+
+def test_root_keys_starting_with_an_underscore_are_yaml_templates_in_every_loader(tmp_path):
+    path = write(tmp_path, "_anchors:\n  seed: &s 7\n" + APPLY.read_text().replace("seed: 6", "seed: *s"),
+                 "anchored.yaml")
+    assert load_scenario_file(path).seed == 7
+    path = write(tmp_path, "_x: &n 4\n" + edited(QUICK, "max_steps: 12", "max_steps: *n"), "anchored_fetch.yaml")
+    assert load_fetch(path).max_steps == 4
+
+
+def test_database_that_is_not_utf8_is_one_line_naming_the_file(tmp_path):
+    path = write(tmp_path, b'{"tasks": "caf\xe9"}', "impedance.json")
+    with pytest.raises(UserError) as e:
+        load_impedance(path)
+    one_line(e, str(path), "not UTF-8", "byte 14")
