@@ -11,6 +11,10 @@ YAML is read with PyYAML's safe loader plus two things: YAML 1.2's plain float s
 (`1e-3`, `2e6`, which YAML 1.1 reads as strings; Drake's own reader takes them as
 numbers), and Drake's variant tags (`!FovDegrees {y: 50}` becomes a mapping with a
 `_tag` key, as pydrake.common.yaml.yaml_load does).
+
+`load_typed(path, schema)` is the one reader of typed YAML config files (the G1 station
+config, G1 and Fetch scenarios): read, parse, `check_types`, then pydrake's
+yaml_load_typed, whose conversion errors are turned into a line naming the field.
 """
 from __future__ import annotations
 
