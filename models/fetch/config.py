@@ -11,18 +11,14 @@ field (``models/fetch/fetch_station.yaml: gains.base_kp: ...``).
 (No `from __future__ import annotations` here: yaml_load_typed needs the real types in
 the annotations.)
 """
-import copy
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.sensors import CameraConfig
 
-from common.errors import UserError
 from common.paths import REPO
-from common.validation import check_types, integer, number, one_line, read_yaml, shown, vector
-from models.g1.config import _first_bad_field
+from common.validation import integer, load_station_typed, number, vector
 
 STATION_CONFIG = REPO / "models" / "fetch" / "fetch_station.yaml"
 
@@ -75,40 +71,9 @@ def load_station_config(path: Path = STATION_CONFIG) -> FetchStationConfig:
     """models/fetch/fetch_station.yaml (or `path`) as a FetchStationConfig; a bad file raises
     one UserError line naming the file and the field: the file is UTF-8, every field has its
     type (no coercion: `base_kp: "400"` is an error), and the numbers are finite and in range
-    (`check_values`). Loaded once per file version (path, size, mtime); each call returns
-    its own copy."""
-    path = Path(path)
-    where = shown(path)
-    try:
-        stat = path.stat()
-        key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
-    except OSError:
-        key = None
-    if key is not None and key in _CACHE:
-        return copy.deepcopy(_CACHE[key])
-    raw = read_yaml(path, file=where)
-    if isinstance(raw, dict):  # as pydrake's yaml_load: root keys starting with "_" are templates
-        raw = {k: v for k, v in raw.items() if not (isinstance(k, str) and k.startswith("_"))}
-    if not isinstance(raw, dict):
-        raise UserError(f"{where}: top level: expected a mapping, got {raw!r}")
-    check_types(FetchStationConfig, raw, file=where)
-    bad = _first_bad_field(FetchStationConfig, raw, "", path)
-    if bad is not None:
-        raise UserError(f"{where}: {bad}")
-    try:
-        cfg = yaml_load_typed(schema=FetchStationConfig, filename=str(path))
-    except Exception as e:  # noqa: BLE001 - what the field check above did not catch
-        raise UserError(f"{where}: {one_line(e)}") from None
-    check_values(cfg, file=where)
-    if key is not None:
-        _CACHE.clear()
-        _CACHE[key] = cfg
-        return copy.deepcopy(cfg)
-    return cfg
-
-
-# The last file loaded: (path, size, mtime_ns) -> its config (never handed out; copies are).
-_CACHE: dict = {}
+    (`check_values`). Loaded once per file version
+    (common/validation.py: load_station_typed); each call returns its own copy."""
+    return load_station_typed(path, FetchStationConfig, check_values)
 
 
 def check_values(cfg: FetchStationConfig, *, file: str) -> None:
