@@ -7,7 +7,7 @@ over N episodes of a split (default: 100 test episodes) and the real-time factor
     python benchmarks/fetch_expert.py --seeds 900052 900073   # just these episodes
 
 Each episode is a fresh home (seeded), run through `app.py eval`'s runner (process pool,
-or Ray with --ray). Prints a Markdown table (the README quotes it) and writes the eval
+or Ray with --ray). Prints a Markdown table (benchmarks/README.md quotes it) and writes the eval
 report (one row per episode) to OUT/report.json and the table to OUT/table.md. Long:
 about one minute of wall time per episode on one core; use --episodes to bound it.
 """

@@ -10,7 +10,7 @@ the envelope, an angle outside the finger joint's limits, an empty database, an 
 near-miss phrasing that is not one line of text, too long, of an unknown style, or shared
 with another entry.
 
-Phrasings (issue 11): an entry may carry `aliases`, other phrasings of the task grouped by
+Phrasings: an entry may carry `aliases`, other phrasings of the task grouped by
 style (ALIAS_STYLES), each indexed as its own vector, and (impedance entries) `near_misses`,
 requests that look like the task but are not it, indexed as rivals (rag/retrieval.py).
 

@@ -101,7 +101,7 @@ def test_grasp_estimate_on_a_bare_surface_is_none(rendered):
     assert estimate_grasp(K, X, depth, box) is None
 
 
-# -- grasp yaw, sphere equator and obstacle height (issue 6, seeds 900052 / 900073) ----------
+# -- grasp yaw, sphere equator and obstacle height (seeds 900052 / 900073) ----------
 def render_scene(items, width=W, height=H):
     """Depth image of a table top plus `items` [(shape, RigidTransform)] from X_WC."""
     b = DiagramBuilder()

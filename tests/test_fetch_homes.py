@@ -97,7 +97,7 @@ def test_splits_are_disjoint_and_start_at_their_bases():
         split_seeds("holdout", 3)
 
 
-# ---- test_unseen: held-out (category, colour) combinations (issue 14, item 4) ----------------
+# ---- test_unseen: held-out (category, colour) combinations ----------------
 # sha256 of instruction + objects of test seeds 900000..900019, computed with the generator
 # before test_unseen existed: the published expert table is on the test split.
 TEST_SPLIT_DIGEST = "b90e0d12b00b38d2500f477ac9ffd69f196341ee088971ecb5a4e798e23b406e"

@@ -138,7 +138,7 @@ def test_place_with_an_empty_gripper_reports_the_drop():
     assert s.seq == 2 and not s.success and s.result.outcome is Outcome.GRIPPER_EMPTY
 
 
-# -- perception-driven picks (issue 6: seeds 900052 and 900073) ------------------------------
+# -- perception-driven picks (seeds 900052 and 900073) ------------------------------
 def perceive_pick(st, ctx, body="object_0", *, yaw_from_perception=True):
     """The dispatcher's pick path: box of the object's visible pixels in the head view
     (as the expert draws it) + head depth -> estimate_grasp -> ArmCommand."""

@@ -1,4 +1,4 @@
-"""Validation at the boundary (issue 12, items 1 and 8): scenario files (G1 and Fetch), the
+"""Validation at the boundary: scenario files (G1 and Fetch), the
 G1 station config, the databases, the weights file and images are checked for type (no
 coercion), finiteness, range and shape before anything is built, and every bad input ends in
 ONE UserError line naming the file and the field. Loaders only: nothing is simulated.

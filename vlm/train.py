@@ -424,8 +424,8 @@ Per question (answer right, every image):
 
 **Benchmark**: `benchmarks/perception.py` (test seeds, 640 x 480 renders like the station's,
 suites built to break the model: context removed / swapped / alone, unseen textured
-distractors, unseen variants, blank, noise, another robot's images); the figures are in the
-README.
+distractors, unseen variants, blank, noise, another robot's images); the figures are in
+benchmarks/README.md.
 
 **Limits**: trained only on this repository's rendered scenes (nine tasks, Drake's VTK renderer,
 one table, one room); it is not a general VLM and says nothing useful about real photographs.

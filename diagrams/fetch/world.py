@@ -144,11 +144,11 @@ def add_objects(plant, objects, *, hydroelastic: set[str] = frozenset(), collisi
     falls back to point contact, one point, on which a flat-bottomed object rocks (a
     cylinder at rest crept at ~3 cm/s), so such a target also stands on four small
     point-contact feet (`feet`, collision only, 1 mm below its bottom). The others use point
-    contact, which costs about a fifth as much per resting object. Before issue 13 §5 the
-    target was compliant: pads and target were two tetrahedral meshes intersected at every
-    step while held, and the target's patch on the furniture was computed at every step
-    at rest; the rigid target made the expert's episodes 1.29-1.37x faster in CPU time at
-    5 ms (median paired ratio over six test seeds, two rounds; README, Fetch speed)."""
+    contact, which costs about a fifth as much per resting object. A rigid target is also
+    cheaper than a compliant one (two tetrahedral meshes intersected at every step while
+    held, the target's patch on the furniture computed at every step at rest): the expert's
+    episodes ran 1.29-1.37x faster in CPU time at 5 ms (median paired ratio over six test
+    seeds, two rounds, paired hand runs)."""
     instance = plant.AddModelInstance("objects")
     bodies = {}
     for o in objects:

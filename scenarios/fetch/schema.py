@@ -112,7 +112,7 @@ class FetchScenario:
     # PD gains of every actuated joint.
     gains: FetchGains = _station_default("gains")
     # Agent (AGENT_SPEC_HELP): "embedded[:WEIGHTS]" (the network trained here, deciding from
-    # the Observation; the default since it met issue 14's episode goals), "expert" (scripted,
+    # the Observation; the default), "expert" (scripted,
     # reads ground truth), "replay" (replies from `replies`), "hf:DIR[,options]" (a local
     # transformers checkpoint), "openai:URL[,options]" (an OpenAI-compatible server).
     agent: str = "embedded"

@@ -561,7 +561,7 @@ It does not use the head camera's depth, does not reason over more than the last
 the parsed state (holding, reference frame, last action and whether it failed), and writes template
 sentences, not free text. The held-out split comes from the same generator as the training data, so
 these numbers say nothing about other homes, renderers or real images; closed-loop success must be
-measured with `app.py eval` on unseen seeds. The README quotes the test splits
+measured with `app.py eval` on unseen seeds. benchmarks/README.md quotes the test splits
 (`benchmarks/owmm_steps.py`: test and test_unseen homes, and suites that remove or swap what the agent
 reads; `benchmarks/owmm_episodes.py`: closed loop).
 """
