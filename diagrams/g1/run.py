@@ -10,6 +10,7 @@ through common/jsonio.py (non-finite numbers become null, listed under `non_fini
 from __future__ import annotations
 
 import contextlib
+import csv
 import ctypes
 import dataclasses
 import logging
@@ -150,10 +151,11 @@ def write_plots(record_dir: Path, scenario, cols, rows) -> None:
 
 
 def write_csv(path: Path, cols: list[str], rows: np.ndarray) -> None:
-    with open(path, "w") as f:
-        f.write(",".join(cols) + "\n")
-        for r in rows:
-            f.write(",".join(f"{x:.6g}" for x in r) + "\n")
+    """The telemetry as CSV: a header row, then one row per sample (6 significant digits)."""
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(cols)
+        writer.writerows([f"{x:.6g}" for x in r] for r in rows)
 
 
 @dataclass
