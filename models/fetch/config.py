@@ -80,13 +80,21 @@ def check_values(cfg: FetchStationConfig, *, file: str) -> None:
     """Finiteness and ranges of a typed Fetch station config; one line naming the field."""
     dt = number(cfg.plant.time_step, file=file, field="plant.time_step", lo=0.0, hi=0.01, lo_open=True, unit="s")
     number(cfg.control_period, file=file, field="control_period", lo=dt, hi=1.0, unit="s")
-    g = cfg.gains
+    check_gains(cfg.gains, file=file)
+    check_camera(cfg.camera, file=file)
+
+
+def check_gains(g: FetchGains, *, file: str) -> None:
+    """The PD gains' ranges (the station file's and a scenario's overrides)."""
     for key in ("base_kp", "base_kd", "yaw_kp", "yaw_kd", "torso_kp", "torso_kd", "head_kp", "head_kd",
                 "finger_kp", "finger_kd"):
         number(getattr(g, key), file=file, field=f"gains.{key}", lo=0.0, hi=MAX_GAIN, lo_open=key.endswith("kp"))
     vector(g.arm_kp, 7, file=file, field="gains.arm_kp", lo=0.0, hi=MAX_GAIN, lo_open=True)
     vector(g.arm_kd, 7, file=file, field="gains.arm_kd", lo=0.0, hi=MAX_GAIN)
-    cam = cfg.camera
+
+
+def check_camera(cam: CameraConfig, *, file: str) -> None:
+    """The head camera's size, rate, clipping and focal ranges."""
     integer(cam.width, file=file, field="camera.width", lo=8, hi=8192)
     integer(cam.height, file=file, field="camera.height", lo=8, hi=8192)
     number(cam.fps, file=file, field="camera.fps", lo=0.0, hi=1000.0, lo_open=True, unit="Hz")
@@ -94,3 +102,9 @@ def check_values(cfg: FetchStationConfig, *, file: str) -> None:
     number(cam.clipping_far, file=file, field="camera.clipping_far", lo=near, hi=1e4, lo_open=True, unit="m")
     z_near = number(cam.z_near, file=file, field="camera.z_near", lo=0.0, lo_open=True, unit="m")
     number(cam.z_far, file=file, field="camera.z_far", lo=z_near, hi=1e4, lo_open=True, unit="m")
+    focal = cam.focal
+    for axis in ("x", "y"):
+        value = getattr(focal, axis, None)
+        if value is not None:
+            upper = 179.0 if isinstance(focal, CameraConfig.FovDegrees) else 1e6
+            number(value, file=file, field=f"camera.focal.{axis}", lo=0.0, hi=upper, lo_open=True)

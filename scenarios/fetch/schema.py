@@ -13,8 +13,8 @@ from pydrake.systems.sensors import CameraConfig
 
 from common.errors import UserError
 from common.paths import REPO
-from common.validation import integer, load_typed, number, shown, string, vector
-from models.fetch.config import FetchGains, load_station_config
+from common.validation import integer, load_typed, number, shown, string
+from models.fetch.config import FetchGains, check_camera, check_gains, load_station_config
 
 SCENARIO_DIR = REPO / "scenarios" / "fetch"
 
@@ -156,8 +156,6 @@ def load_scenario(path: str | Path, *, overrides: dict | None = None) -> FetchSc
 
 # Seeds are in [0, MAX_SEED] (numpy's default_rng and Drake's RandomGenerator take them).
 MAX_SEED = 2**32 - 1
-# A gain above this is a typo (the stiffest shipped gain is 2e4).
-MAX_GAIN = 1.0e7
 
 
 def check_values(s: FetchScenario, *, file: str) -> None:
@@ -180,27 +178,8 @@ def check_values(s: FetchScenario, *, file: str) -> None:
     number(s.lenient_radius, file=file, field="lenient_radius", lo=0.0, hi=100.0, unit="m")
     number(s.nav_speed, file=file, field="nav_speed", lo=0.0, hi=5.0, lo_open=True, unit="m/s")
     number(s.nav_yaw_rate, file=file, field="nav_yaw_rate", lo=0.0, hi=10.0, lo_open=True, unit="rad/s")
-    g = s.gains
-    for key in ("base_kp", "base_kd", "yaw_kp", "yaw_kd", "torso_kp", "torso_kd", "head_kp", "head_kd",
-                "finger_kp", "finger_kd"):
-        lo_open = key.endswith("kp")
-        number(getattr(g, key), file=file, field=f"gains.{key}", lo=0.0, hi=MAX_GAIN, lo_open=lo_open)
-    vector(g.arm_kp, 7, file=file, field="gains.arm_kp", lo=0.0, hi=MAX_GAIN, lo_open=True)
-    vector(g.arm_kd, 7, file=file, field="gains.arm_kd", lo=0.0, hi=MAX_GAIN)
-    cam = s.camera
-    integer(cam.width, file=file, field="camera.width", lo=8, hi=8192)
-    integer(cam.height, file=file, field="camera.height", lo=8, hi=8192)
-    number(cam.fps, file=file, field="camera.fps", lo=0.0, hi=1000.0, lo_open=True, unit="Hz")
-    near = number(cam.clipping_near, file=file, field="camera.clipping_near", lo=0.0, lo_open=True, unit="m")
-    number(cam.clipping_far, file=file, field="camera.clipping_far", lo=near, hi=1e4, lo_open=True, unit="m")
-    z_near = number(cam.z_near, file=file, field="camera.z_near", lo=0.0, lo_open=True, unit="m")
-    number(cam.z_far, file=file, field="camera.z_far", lo=z_near, hi=1e4, lo_open=True, unit="m")
-    focal = cam.focal
-    for axis in ("x", "y"):
-        value = getattr(focal, axis, None)
-        if value is not None:
-            upper = 179.0 if isinstance(focal, CameraConfig.FovDegrees) else 1e6
-            number(value, file=file, field=f"camera.focal.{axis}", lo=0.0, hi=upper, lo_open=True)
+    check_gains(s.gains, file=file)
+    check_camera(s.camera, file=file)
 
 
 def list_scenarios() -> list[str]:
