@@ -22,20 +22,8 @@ from common.errors import UserError
 from common.options import check_float, check_int
 
 
-def export_owmm(*, episodes: int, split: str, out: Path, scenario_name: str = "pick_place", offset: int = 0,
-                workers: int = 1) -> dict:
-    """OUT/owmm_<split>.jsonl from the kinematic expert (diagrams/fetch/dataset.py:
-    export_owmm): one InternVL sample per decision of the completed episodes, nine images
-    each (the scene frames in the sample's own order, then the head view), PNGs in
-    OUT/images/<seed>/."""
-    from diagrams.fetch.dataset import export_owmm as export
-
-    return export(episodes=episodes, split=split, out=out, scenario_name=scenario_name, offset=offset,
-                  workers=workers)
-
-
 def _export_handler(args) -> int:
-    from diagrams.fetch.dataset import check_seeds
+    from diagrams.fetch.dataset import check_seeds, export_owmm
 
     check_seeds(args.split, args.episodes, args.offset)  # one-line errors for split and range
     check_int(args.workers, "--workers", lo=1, hi=64)
