@@ -39,11 +39,12 @@ def test_fetch_run_and_eval_of_one_seed_give_the_same_summary(tmp_path):
 
 
 def test_run_and_eval_share_one_option_table():
-    run = app.build_parser()._subparsers._group_actions[0].choices["run"]
-    ev = app.build_parser()._subparsers._group_actions[0].choices["eval"]
-    flags = {o.flag for o in G1_OPTIONS + FETCH_OPTIONS}
-    for parser in (run, ev):
-        assert flags <= {s for a in parser._actions for s in a.option_strings}
+    parser = app.build_parser()
+    dests = {o.dest for o in G1_OPTIONS + FETCH_OPTIONS}
+    run = vars(parser.parse_args(["run", "g1/grasp_lift"]))
+    ev = vars(parser.parse_args(["eval", "g1/grasp_lift", "--seeds", "0", "--out", "r.json"]))
+    assert dests <= run.keys() and dests <= ev.keys()
+    assert {d: run[d] for d in dests} == {d: ev[d] for d in dests}  # the same defaults
 
 
 @pytest.mark.parametrize("spec", [
