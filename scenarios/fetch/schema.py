@@ -112,9 +112,9 @@ class FetchScenario:
     # PD gains of every actuated joint.
     gains: FetchGains = _station_default("gains")
     # Agent (AGENT_SPEC_HELP): "embedded[:WEIGHTS]" (the network trained here, deciding from
-    # the Observation; the default), "expert" (scripted,
-    # reads ground truth), "replay" (replies from `replies`), "hf:DIR[,options]" (a local
-    # transformers checkpoint), "openai:URL[,options]" (an OpenAI-compatible server).
+    # the Observation; the default), "expert" (scripted, reads ground truth), "replay"
+    # (replies from `replies`), "hf:DIR[,options]" (a local transformers checkpoint),
+    # "openai:URL[,options]" (an OpenAI-compatible server).
     agent: str = "embedded"
     # Replies for the "replay" agent, one per decision (used by tests and demos).
     replies: list[str] = field(default_factory=list)
