@@ -17,27 +17,35 @@ The report (`write_report`) is one JSON object:
   ray_address  "local" or the address joined (engine "ray")
   workers      the number of parallel workers asked for
   command      the command line (list of arguments)
-  runs         one object per run, in spec order: the spec's fields, then the row's;
-               a run whose worker raised has `runner_error` (its exception's first line)
-               and `success: false`, and the batch goes on
+  runs         one object per run, in spec order: the spec's fields, then the row's
   wall_time    seconds from the start of the batch to the last row
 It is rewritten (atomically) after every finished run, so an interrupted batch keeps every
-row it finished; `resume=True` skips the specs whose key (`spec_key`) is already there.
+row it finished.
+
+A row is a result or a runner error. A run whose simulation failed (the robot fell, the
+episode hit its step limit, the physics diverged: `success: false`, the summary's `status`
+and `error`) is a result. A row with `runner_error` (and `success: false`) is one the
+runner could not get: the worker raised (the exception's first line), or the worker's
+process died on every attempt ("worker died (signal 9: SIGKILL), 2 attempts"; a run whose
+worker dies is run once more, common/pool.py; on Ray, Ray retries it). `resume=True` keeps
+the results already in the report (matched by `spec_key`) and runs every other spec again,
+those with a runner error included.
 """
 from __future__ import annotations
 
+import ipaddress
 import logging
 import os
 import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from multiprocessing import get_context
+from functools import partial
 from pathlib import Path
 
 from common.errors import UserError
 from common.jsonio import dumps, to_jsonable, write_json
+from common.pool import RETRIES, TEST_KILL_KEY, TEST_KILL_ONCE, Lost, run_pool, test_kill_point
 
 log = logging.getLogger(__name__)
 
@@ -45,7 +53,7 @@ ENGINES = ("process", "ray")
 # Runs per worker process before it is replaced by a fresh one: a G1 run leaves ~180 MB
 # behind in its process (two pool workers reached 12 GB each after ~70 runs and the
 # machine swapped); a fresh worker costs one model load (~15 s) per this many runs.
-# (Ray: max_calls; the process engine: a new pool per chunk.)
+# (Ray: max_calls; the process engine: common/pool.py's tasks_per_worker.)
 TASKS_PER_WORKER = 8
 # Row fields that measure the machine, not the run (moved under "timing").
 TIMING_KEYS = ("wall_time", "build_time", "cpu_time", "real_time_factor", "real_time_factor_cpu",
@@ -110,36 +118,30 @@ def call_safely(worker: Callable[[dict], dict], spec: dict) -> dict:
 
 
 # -- engines ---------------------------------------------------------------------------------
+def lost_row(lost: Lost) -> dict:
+    """The row of a run whose worker died on every attempt (common/pool.py)."""
+    return split_timing({"success": False, "runner_error": f"{lost.error}, {lost.attempts} attempts"})
+
+
+def _pool_task(worker: Callable[[dict], dict], spec: dict) -> dict:
+    """One run in a pool or Ray worker: the test-only kill point, then `call_safely`."""
+    test_kill_point(spec_key(spec))
+    return call_safely(worker, spec)
+
+
 def _run_serial(worker, specs, on_row):
     for i, spec in enumerate(specs):
         on_row(i, call_safely(worker, spec))
 
 
 def _run_process(worker, specs, on_row, *, workers: int, level: int):
-    """Spawned workers, in chunks of `workers` x TASKS_PER_WORKER runs, each chunk on a fresh
-    pool (ProcessPoolExecutor's max_tasks_per_child deadlocks on Python 3.11 when a worker
-    is replaced; a new pool per chunk gives the same recycling)."""
-    ctx = get_context("spawn")  # a fresh interpreter: no forked Drake/torch/VTK state
-    chunk = workers * TASKS_PER_WORKER
-    for start in range(0, len(specs), chunk):
-        part = specs[start:start + chunk]
-        with ProcessPoolExecutor(max_workers=min(workers, len(part)), mp_context=ctx, initializer=_init_worker,
-                                 initargs=(thread_env(workers), level)) as pool:
-            pending = {pool.submit(call_safely, worker, spec): start + i for i, spec in enumerate(part)}
-            try:
-                while pending:
-                    done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        i = pending.pop(fut)
-                        try:
-                            row = fut.result()
-                        except Exception as e:  # noqa: BLE001 - e.g. a worker killed by the OS
-                            row = split_timing({"success": False, "runner_error": f"{type(e).__name__}: {e}"})
-                        on_row(i, row)
-            except BaseException:
-                for fut in pending:
-                    fut.cancel()
-                raise
+    """Spawned workers (common/pool.py), each replaced after TASKS_PER_WORKER runs; a run
+    whose worker died is run again once, then recorded as lost, and no other run is
+    touched."""
+    env = thread_env(workers)
+    for i, out in run_pool(partial(_pool_task, worker), specs, workers=workers, tasks_per_worker=TASKS_PER_WORKER,
+                           initializer=_init_worker, initargs=(env, level), env=env):
+        on_row(i, lost_row(out) if isinstance(out, Lost) else out)
 
 
 def ray_version() -> str:
@@ -150,28 +152,67 @@ def ray_version() -> str:
     return ray.__version__
 
 
+def _ray_error(e: Exception) -> str:
+    """A Ray failure as a row's runner_error: the worker's own exception (RayTaskError), or
+    the system failure that remained after the retries (a worker or node that died)."""
+    import ray.exceptions
+
+    if isinstance(e, ray.exceptions.RayTaskError) and not isinstance(e.cause, ray.exceptions.RayError | None):
+        text = str(e.cause).strip()
+        return f"{type(e.cause).__name__}" + (f": {text.splitlines()[0]}" if text else "")
+    text = str(e).strip()
+    return f"worker died ({type(e).__name__}" + (f": {text.splitlines()[0][:200]}" if text else "") + ")"
+
+
+def _ray_init(address: str, workers: int, runtime_env: dict, level: int) -> None:
+    import ray
+
+    quiet = dict(logging_level=logging.WARNING, log_to_driver=level <= logging.DEBUG)
+    if address == "local":
+        # A local instance of `workers` CPUs; the driver's modules are importable in the
+        # workers because they start in this working directory (the repository).
+        ray.init(num_cpus=workers, include_dashboard=False, runtime_env=runtime_env, **quiet)
+        return
+    host = address.rpartition(":")[0].strip("[]")
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = False
+    # A cluster on this machine's loopback (its nodes started with --node-ip-address
+    # 127.0.0.2 and up): this driver attaches to the head's node.
+    node = {"_node_ip_address": host} if loopback else {}
+    try:
+        ray.init(address=address, runtime_env=runtime_env, **node, **quiet)
+    except (ConnectionError, RuntimeError) as e:
+        cause, auth = e, False
+        while cause is not None:
+            auth = auth or isinstance(cause, ray.exceptions.AuthenticationError)
+            cause = cause.__cause__
+        hint = (f"the cluster refused this client's token (RAY_AUTH_MODE={os.environ.get('RAY_AUTH_MODE', 'unset')}); "
+                "set RAY_AUTH_MODE=token and the cluster's token (RAY_AUTH_TOKEN, RAY_AUTH_TOKEN_PATH or "
+                "~/.ray/auth_token) as on its nodes" if auth else (str(e).strip().splitlines() or [""])[0])
+        raise UserError(f"--ray {address}: cannot join the cluster: {hint}") from None
+
+
 def _run_ray(worker, specs, on_row, *, workers: int, address: str, level: int):
+    """One Ray task per run. A task whose worker or node dies is retried by Ray (RETRIES
+    times: runs are deterministic by seed); an exception of the run itself is not retried
+    (call_safely makes it a row)."""
     import ray
 
     # The workers import what the driver imports: its own source folders (the repository,
     # a test's folder), not its installed packages (a cluster's machines have their own).
     paths = [p for p in sys.path if p and Path(p).is_dir() and not Path(p).resolve().is_relative_to(Path(sys.prefix).resolve())
              and not Path(p).resolve().is_relative_to(Path(sys.base_prefix).resolve())]
-    env = {**thread_env(workers), "PYTHONPATH": os.pathsep.join(dict.fromkeys(paths))}
+    env = {**thread_env(workers), "PYTHONPATH": os.pathsep.join(dict.fromkeys(paths)),
+           **{k: os.environ[k] for k in (TEST_KILL_KEY, TEST_KILL_ONCE) if k in os.environ}}
     started = False
     if not ray.is_initialized():
-        runtime_env = {"env_vars": env}
-        if address == "local":
-            # A local instance of `workers` CPUs; the driver's modules are importable in the
-            # workers because they start in this working directory (the repository).
-            ray.init(num_cpus=workers, include_dashboard=False, runtime_env=runtime_env,
-                     logging_level=logging.WARNING, log_to_driver=level <= logging.DEBUG)
-        else:
-            ray.init(address=address, runtime_env=runtime_env, logging_level=logging.WARNING,
-                     log_to_driver=level <= logging.DEBUG)
+        _ray_init(address, workers, {"env_vars": env}, level)
         started = True
     try:
-        remote = ray.remote(num_cpus=1, max_retries=0, max_calls=TASKS_PER_WORKER)(_ray_task)
+        remote = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=False,
+                            max_calls=TASKS_PER_WORKER)(_ray_task)
         refs = {remote.remote(worker, spec, env, level): i for i, spec in enumerate(specs)}
         while refs:
             done, _ = ray.wait(list(refs), num_returns=1)
@@ -179,8 +220,8 @@ def _run_ray(worker, specs, on_row, *, workers: int, address: str, level: int):
                 i = refs.pop(ref)
                 try:
                     row = ray.get(ref)
-                except Exception as e:  # noqa: BLE001 - a task or worker that died
-                    row = split_timing({"success": False, "runner_error": f"{type(e).__name__}: {str(e).strip()[:200]}"})
+                except Exception as e:  # noqa: BLE001 - a worker or node that died on every attempt
+                    row = split_timing({"success": False, "runner_error": _ray_error(e)})
                 on_row(i, row)
     finally:
         if started:
@@ -189,7 +230,7 @@ def _run_ray(worker, specs, on_row, *, workers: int, address: str, level: int):
 
 def _ray_task(worker, spec, env, level):
     _init_worker(env, level)
-    return call_safely(worker, spec)
+    return _pool_task(worker, spec)
 
 
 # -- the batch -------------------------------------------------------------------------------
@@ -218,8 +259,9 @@ def evaluate(specs: Iterable[dict], worker: Callable[[dict], dict], *, workers: 
              describe: Callable[[dict, dict], str] | None = None, in_process: bool = False) -> dict:
     """Runs every spec through `worker` and returns the report (see the module docstring);
     with `out`, the report is written after every finished run. The process engine runs
-    `workers` spawned processes, each replaced after TASKS_PER_WORKER runs (also for one
-    worker: a run's leftovers do not pile up in this process); `in_process=True` runs the
+    `workers` spawned processes (common/pool.py), each replaced after TASKS_PER_WORKER runs
+    (also for one worker: a run's leftovers do not pile up in this process) or when it
+    dies; `in_process=True` runs the
     specs here, one after the other (tests, debugging). `describe(spec, row)` makes the
     one-line log of a finished run."""
     if engine not in ENGINES:
@@ -234,7 +276,7 @@ def evaluate(specs: Iterable[dict], worker: Callable[[dict], dict], *, workers: 
     if resume and out is not None:
         for row in load_report(out).get("runs", []):
             spec = row.get("spec")
-            if isinstance(spec, dict):
+            if isinstance(spec, dict) and not row.get("runner_error"):
                 done[spec_key(spec)] = row
     report = {"engine": engine, "workers": workers, "command": list(command or []), "runs": []}
     if engine == "ray":
@@ -242,8 +284,9 @@ def evaluate(specs: Iterable[dict], worker: Callable[[dict], dict], *, workers: 
         report["ray_address"] = ray_address
     rows: list[dict | None] = [done.get(k) for k in keys]
     todo = [i for i, r in enumerate(rows) if r is None]
-    if resume and done:
-        log.info("resuming: %d of %d runs already in %s", len(specs) - len(todo), len(specs), out)
+    if resume and out is not None and Path(out).exists():
+        log.info("resuming: %d of %d runs already in %s (runs with a runner_error are run again)",
+                 len(specs) - len(todo), len(specs), out)
     t0 = time.perf_counter()
     bar = None
     if progress:

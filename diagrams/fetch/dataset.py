@@ -9,22 +9,23 @@ expert's gold reply and its action / frame / box / box_image fields, in the samp
 frame order (vlm/fetch/frame_order.py: a seeded permutation per sample, every frame id
 renamed consistently).
 
-Episodes run in `workers` spawned processes (each with one thread for BLAS / llvmpipe),
-in chunks, and are written in seed order, so the same seeds give the same samples (the
-shards' zip members carry write timestamps; their arrays and meta are identical).
+Episodes run in `workers` spawned processes (common/pool.py, the runner of `app.py eval`
+too; each with one thread for BLAS / llvmpipe) and are written in seed order, so the same
+seeds give the same samples (the shards' zip members carry write timestamps; their arrays
+and meta are identical). An episode whose worker process died twice (killed for memory, a
+crash in native code) is listed as not completed, with the death as its reason.
 """
 from __future__ import annotations
 
 import logging
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
-from multiprocessing import get_context
+from functools import partial
 from pathlib import Path
 
 from common.errors import UserError
 from common.evaluation import thread_env
+from common.pool import Lost, in_order, run_pool
 from scenarios.fetch.homes import scenario_episode
 
 log = logging.getLogger("fetch.dataset")
@@ -117,54 +118,29 @@ def _init_worker(env: dict) -> None:
     logging.getLogger("drake").setLevel(logging.WARNING)
 
 
-def run_episodes(seeds, *, workers: int, in_process: bool = False, chunk: int = 200, **kwargs):
-    """Yields episode_samples(seed, **kwargs) in seed order, from `workers` spawned processes
-    (fresh ones every `chunk` episodes per worker: a run's leftovers do not pile up; a pool
-    whose worker died is replaced and the episodes from the lost one on are redone), or here
-    with `in_process`."""
+def lost_episode(seed: int, lost: Lost) -> dict:
+    """The result of an episode whose worker died on every attempt (common/pool.py): not
+    completed, listed with the death as its reason."""
+    return {"seed": seed, "completed": False, "reason": f"error: {lost.error}, {lost.attempts} attempts",
+            "decisions": 0, "cpu_seconds": 0.0, "wall_seconds": 0.0}
+
+
+def run_episodes(seeds, *, workers: int, in_process: bool = False, chunk: int = 200, task=None, **kwargs):
+    """Yields `task(seed, **kwargs)` (default episode_samples) in seed order, from `workers`
+    spawned processes (common/pool.py: each replaced after `chunk` episodes, so a run's
+    leftovers do not pile up; an episode whose worker died is run once more, then yielded
+    as `lost_episode`, and no other episode is touched), or here with `in_process`."""
+    task = task or episode_samples
     seeds = list(seeds)
     if in_process:
         for s in seeds:
-            yield episode_samples(s, **kwargs)
+            yield task(s, **kwargs)
         return
     env = thread_env(workers)
-    saved = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)  # spawned workers inherit it before numpy / VTK load
-    try:
-        ctx = get_context("spawn")
-        step = max(1, workers * chunk)
-        for start in range(0, len(seeds), step):
-            part, restarts = seeds[start:start + step], 0
-            while part:
-                with ProcessPoolExecutor(max_workers=min(workers, len(part)), mp_context=ctx,
-                                         initializer=_init_worker, initargs=(env,)) as pool:
-                    futures = [pool.submit(episode_samples, s, **kwargs) for s in part]
-                    try:
-                        for k, f in enumerate(futures):
-                            try:
-                                r = f.result()
-                            except BrokenProcessPool:
-                                # A worker died (killed, or crashed in native code): a fresh
-                                # pool redoes the episodes from this one on, up to 3 times.
-                                restarts += 1
-                                if restarts > 3:
-                                    raise
-                                log.warning("a worker died at seed %d; restarting the pool", part[k])
-                                part = part[k:]
-                                break
-                            yield r
-                        else:
-                            part = []
-                    except BaseException:
-                        for f in futures:
-                            f.cancel()
-                        raise
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    results = run_pool(partial(task, **kwargs), seeds, workers=workers, tasks_per_worker=max(1, chunk),
+                       initializer=_init_worker, initargs=(env,), env=env)
+    for seed, r in zip(seeds, in_order(results)):
+        yield lost_episode(seed, r) if isinstance(r, Lost) else r
 
 
 def check_seeds(split: str, episodes: int, offset: int) -> list[int]:
