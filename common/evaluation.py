@@ -185,9 +185,9 @@ def _ray_init(address: str, workers: int, runtime_env: dict, level: int) -> None
         ray.init(address=address, runtime_env=runtime_env, **node, **quiet)
     except (ConnectionError, RuntimeError) as e:
         cause, auth = e, False
-        while cause is not None:
-            auth = auth or isinstance(cause, ray.exceptions.AuthenticationError)
-            cause = cause.__cause__
+        while cause is not None:  # the authentication error is a cause, or only in a cause's text
+            auth = auth or isinstance(cause, ray.exceptions.AuthenticationError) or "InvalidAuthToken" in str(cause)
+            cause = cause.__cause__ or cause.__context__
         hint = (f"the cluster refused this client's token (RAY_AUTH_MODE={os.environ.get('RAY_AUTH_MODE', 'unset')}); "
                 "set RAY_AUTH_MODE=token and the cluster's token (RAY_AUTH_TOKEN, RAY_AUTH_TOKEN_PATH or "
                 "~/.ray/auth_token) as on its nodes" if auth else (str(e).strip().splitlines() or [""])[0])

@@ -146,3 +146,27 @@ def test_one_worker_runs_in_a_replaceable_process_not_in_the_caller():
     pids = [r["timing"]["worker_pid"] for r in rows]
     assert os.getpid() not in pids
     assert len(set(pids)) == 2  # replaced after TASKS_PER_WORKER runs
+
+
+def test_eval_keeps_every_other_row_when_one_runs_worker_dies_and_resume_reruns_it(tmp_path, monkeypatch):
+    """The real `app.py eval` path (Fetch, one decision per episode): the run whose worker is
+    killed on every attempt is the one row with a runner_error, and `--resume` runs it again."""
+    import app
+    from cli.eval import make_specs
+    from common.pool import TEST_KILL_KEY
+
+    out = tmp_path / "r.json"
+    argv = ["eval", "fetch/pick_place", "--seeds", "0:3", "--agent", "expert", "--max-steps", "1", "--out", str(out)]
+    killed = spec_key(make_specs(app.build_parser().parse_args(argv))[1].as_dict())
+    monkeypatch.setenv(TEST_KILL_KEY, killed)
+    assert app.main(argv) == 1  # one run has a runner error
+    rows = json.loads(out.read_text())["runs"]
+    assert [r["seed"] for r in rows] == [0, 1, 2]
+    assert rows[1]["runner_error"] == "worker died (signal 9: SIGKILL), 2 attempts"
+    assert "runner_error" not in rows[0] and "runner_error" not in rows[2] and rows[0]["decisions"] == 1
+    monkeypatch.delenv(TEST_KILL_KEY)
+    assert app.main(argv + ["--resume"]) == 0
+    again = json.loads(out.read_text())["runs"]
+    assert [comparable(r) for r in again[::2]] == [comparable(r) for r in rows[::2]]  # kept, not rerun
+    assert [r["timing"]["worker_pid"] for r in again[::2]] == [r["timing"]["worker_pid"] for r in rows[::2]]
+    assert "runner_error" not in again[1] and again[1]["seed"] == 1 and again[1]["decisions"] == 1
