@@ -14,10 +14,15 @@ directory's file list and the Fetch history text.
 Seeds: `A:B` is A, A+1, ..., B-1; `A,B,C` those; `N` one; `SPLIT:N` (fetch: train, val,
 test, test_unseen) the first N episode seeds of that split.
 
-A Ray cluster on several machines: on the head, `ray start --head --port=6379`; on each
-other machine (same repository checkout and .venv, same path), `ray start
+A Ray cluster on several machines (same repository checkout and .venv, same path; the
+token of `ray get-auth-token --generate` in ~/.ray/auth_token and RAY_AUTH_MODE=token on
+each): on the head, `ray start --head --port=6379`; on each other machine, `ray start
 --address=HEAD_IP:6379`; then `app.py eval ... --ray HEAD_IP:6379` from any of them.
 `--ray local` starts a one-machine instance with `--workers` CPUs and stops it at the end.
+
+A row with `runner_error` is a run the runner could not get (its worker raised, or died on
+every attempt); the exit code is then 1 and `--resume` runs those rows again
+(docs/evaluation.md).
 """
 from __future__ import annotations
 
@@ -61,7 +66,7 @@ def cmd_eval(args) -> int:
     ok = sum(1 for r in runs if r.get("success"))
     errors = sum(1 for r in runs if r.get("runner_error"))
     minutes = report["wall_time"] / 60
-    print(f"{ok}/{len(runs)} runs succeeded" + (f", {errors} raised (runner_error)" if errors else "")
+    print(f"{ok}/{len(runs)} runs succeeded" + (f", {errors} runner errors (--resume runs them again)" if errors else "")
           + f"; {len(runs)} runs in {report['wall_time']:.0f} s on {engine} x {args.workers}"
           + (f" ({len(runs) / minutes:.1f} runs/min)" if minutes > 0 else "") + f"; wrote {out}")
     return 0 if errors == 0 else 1
@@ -74,6 +79,6 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, metavar="REPORT.json", help="the report (rewritten after every run)")
     p.add_argument("--workers", type=int, default=1, help="parallel workers (default %(default)s: this process)")
     p.add_argument("--ray", metavar="ADDRESS|local", help="run on Ray: `local` starts one here, an address joins a cluster")
-    p.add_argument("--resume", action="store_true", help="skip the runs already in --out")
+    p.add_argument("--resume", action="store_true", help="skip the results already in --out (rows with a runner_error run again)")
     add_robot_options(p)
     p.set_defaults(func=cmd_eval)
