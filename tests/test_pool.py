@@ -128,3 +128,17 @@ def test_dataset_episodes_come_in_seed_order_and_one_whose_worker_dies_twice_is_
     else:
         assert [r["seed"] for r in lost] == [12]
         assert lost[0]["reason"] == "error: worker died (signal 9: SIGKILL), 2 attempts"
+
+
+@pytest.mark.slow
+def test_a_dataset_made_by_two_pool_workers_is_the_in_process_dataset(tmp_path):
+    from diagrams.fetch.dataset import generate
+    from vlm.fetch.dataset import iter_shards
+
+    here = generate(split="train", episodes=2, out=tmp_path / "here", in_process=True)
+    pooled = generate(split="train", episodes=2, out=tmp_path / "pool", workers=2)
+    assert pooled["decisions"] == here["decisions"] > 0
+    for a, b in zip(iter_shards(tmp_path / "here"), iter_shards(tmp_path / "pool")):
+        for name in ("frames", "ego", "ego_depth", "episode", "perm"):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+        assert a.samples == b.samples and a.episodes == b.episodes
