@@ -45,7 +45,14 @@ from pathlib import Path
 
 from common.errors import UserError
 from common.jsonio import dumps, to_jsonable, write_json
-from common.pool import RETRIES, TEST_KILL_KEY, TEST_KILL_ONCE, Lost, run_pool, test_kill_point
+from common.pool import (
+    RETRIES,
+    TEST_KILL_KEY,
+    TEST_KILL_ONCE,
+    Lost,
+    run_pool,
+    test_kill_point,
+)
 
 log = logging.getLogger(__name__)
 
@@ -167,7 +174,7 @@ def _ray_error(e: Exception) -> str:
 def _ray_init(address: str, workers: int, runtime_env: dict, level: int) -> None:
     import ray
 
-    quiet = dict(logging_level=logging.WARNING, log_to_driver=level <= logging.DEBUG)
+    quiet = {"logging_level": logging.WARNING, "log_to_driver": level <= logging.DEBUG}
     if address == "local":
         # A local instance of `workers` CPUs; the driver's modules are importable in the
         # workers because they start in this working directory (the repository).

@@ -57,7 +57,7 @@ def _free_port() -> int:
 
 
 def _children(pid: int) -> list[int]:
-    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], check=False, capture_output=True, text=True).stdout
     return [int(p) for p in out.split()]
 
 
@@ -91,6 +91,14 @@ class LoopbackCluster:
         self.address = f"{HEAD_IP}:{self.port}"
         common = ["--num-cpus", "1", "--disable-usage-stats", "--block",
                   "--dashboard-agent-listen-port", None, "--metrics-export-port", None]
+        self.head = self.worker = None
+        try:
+            self._start_nodes(common)
+        except BaseException:
+            self.stop()
+            raise
+
+    def _start_nodes(self, common):
         self.head = self._start(["--head", "--node-ip-address", HEAD_IP, "--port", str(self.port),
                                  "--temp-dir", str(self.dir / "t"), "--include-dashboard", "false",
                                  "--dashboard-port", str(_free_port())] + common, "head")
@@ -104,6 +112,9 @@ class LoopbackCluster:
         t0 = time.time()
         while "--block" not in (self.dir / f"{name}.log").read_text():  # printed once the node runs
             if p.poll() is not None or time.time() - t0 > timeout:
+                if p.poll() is None:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait()
                 raise RuntimeError(f"ray start ({name}) failed:\n{(self.dir / f'{name}.log').read_text()[-2000:]}")
             time.sleep(0.5)
         return p
@@ -127,7 +138,7 @@ class LoopbackCluster:
 
     def stop(self):
         for p in (self.worker, self.head):
-            if p.poll() is None:
+            if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGTERM)  # `ray start --block` stops its node's processes
                 try:
                     p.wait(60)
