@@ -13,6 +13,10 @@ run through `app.py eval`'s runner (process pool, or Ray with --ray). Prints a M
 figures as a reference line) and writes the eval report (one row per episode) to
 OUT/report.json and the table to OUT/table.md.
 
+Episodes whose agent did not answer (`agent_unavailable`: an `openai:` server still failing
+after its retries, vlm/fetch/openai_agent.py) are not scored: the table's rates, stages and
+times are over the other episodes, and a line counts the unavailable ones.
+
 Seconds per decision: the agent's `decide` wall time (`timing.seconds_per_decision` of each
 row, which systems/fetch/agent.py measures around the policy call), weighted by decisions.
 Rows without it (reports written before the agent timed `decide`) fall back to the episode's
@@ -45,16 +49,21 @@ def seconds_per_decision(rows: list[dict]) -> tuple[float | None, str]:
 
 
 def table(rows: list[dict], agent: str = "") -> str:
-    """fetch_expert's table, the seconds per decision and the paper's reference line."""
+    """fetch_expert's table over the scored episodes (the agent answered), the number of
+    unavailable ones, the seconds per decision and the paper's reference line."""
     from benchmarks.fetch_expert import table as expert_table
 
+    unavailable = sum(1 for r in rows if r.get("agent_unavailable"))
+    rows = [r for r in rows if not r.get("agent_unavailable")]
     md = expert_table(rows)
+    gone = f"agent_unavailable (episodes not scored: the server did not answer) | {unavailable}"
     if not rows:
-        return md
+        return md + (f"; {gone.replace(' |', ':')}" if unavailable else "")
     spd, what = seconds_per_decision(rows)
     r = REFERENCE
     extra = [
         f"| agent | `{agent}` |" if agent else None,
+        f"| {gone} |" if unavailable else None,
         f"| seconds per decision ({what}) | {spd:.2f} s |" if spd is not None else "| seconds per decision | n/a |",
         (f"| reference: {r['name']} | strict {100 * r['success_strict']:.1f} %, lenient "
          f"{100 * r['success_lenient']:.1f} %, {r['dead_loops']} dead loops |"),

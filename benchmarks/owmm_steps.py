@@ -40,6 +40,11 @@ answers from something else):
   blank_ego     the head view (and its depth) replaced by uniform grey / no return: pick, place
                 and nav boxes on the head view should fail
 
+A sample the agent gave no reply to because its server did not answer within its retries
+(common/http_retry.ServerUnavailable: an `openai:` agent) is not scored: it is kept in the
+report's samples with `agent_unavailable` and counted apart (`agent_unavailable: n`), not in
+any metric or in the wrong decisions.
+
 Rows are grouped by the gold action (samples whose gold action is invalid are skipped and
 counted). Prints a Markdown table with the paper's OWMM-VLM-38B figures as a reference line and
 a line that sorts the wrong decisions by kind, and writes a JSON report (the metrics, the
@@ -204,7 +209,9 @@ def sample_observation(shard, i: int, perturb: str = "none"):
 
 
 def run(dirs, policy, limit: int | None = None, perturb: str = "none") -> tuple[list[dict], int]:
-    """(records, skipped): the policy on every sample of the datasets (at most `limit`)."""
+    """(records, skipped): the policy on every sample of the datasets (at most `limit`);
+    a sample whose server did not answer is a record with `agent_unavailable` only."""
+    from common.http_retry import ServerUnavailable
     from vlm.fetch.dataset import iter_shards
 
     records, skipped = [], 0
@@ -220,6 +227,10 @@ def run(dirs, policy, limit: int | None = None, perturb: str = "none") -> tuple[
                 t0 = time.perf_counter()
                 try:
                     reply = policy.decide(obs)
+                except ServerUnavailable as e:  # as at run time: no reply, not a decision
+                    records.append({"gold_action": s["action"], "agent_unavailable": str(e),
+                                    "seed": s.get("seed"), "step": s.get("step")})
+                    continue
                 except Exception as e:  # noqa: BLE001 - as at run time: an invalid reply
                     reply = f"<policy error: {type(e).__name__}: {e}>"
                 ms = 1e3 * (time.perf_counter() - t0)
@@ -278,8 +289,10 @@ def main(argv=None, *, policy=None) -> int:
     if hasattr(policy, "warm_up"):  # load what the first decision would (embedded agent: MiniLM)
         policy.warm_up()
     t0 = time.perf_counter()
-    records, skipped = run(args.data, policy, args.limit, args.perturb)
+    samples, skipped = run(args.data, policy, args.limit, args.perturb)
     wall = time.perf_counter() - t0
+    records = [r for r in samples if not r.get("agent_unavailable")]  # the scored ones
+    unavailable = len(samples) - len(records)
     metrics = {a: summarize([r for r in records if r["gold_action"] == a]) for a in ACTIONS}
     metrics["all"] = summarize(records)
     md = table(metrics)
@@ -288,10 +301,13 @@ def main(argv=None, *, policy=None) -> int:
               "data": [{k: m.get(k) for k in ("dir", "split", "episodes", "decisions", "generator")} for m in manifests],
               "limit": args.limit, "perturb": args.perturb, "skipped_invalid_gold": skipped, "iou_threshold": IOU_THRESHOLD,
               "camera_size": list(CAMERA_SIZE), "wall_seconds": round(wall, 2), "metrics": metrics,
-              "reference": REFERENCE, "table": md, "wrong_decisions": wrong, "samples": records}
+              "reference": REFERENCE, "table": md, "wrong_decisions": wrong, "agent_unavailable": unavailable,
+              "samples": samples}
     out = write_json(args.out, report, indent=1)
     print(md)
     print(wrong_line(wrong))
+    if unavailable:
+        print(f"agent_unavailable: {unavailable} samples (the server did not answer; not scored)")
     print(f"{len(records)} samples ({skipped} skipped: invalid gold action) in {wall:.1f} s; wrote {out}")
     return 0
 

@@ -60,8 +60,11 @@ def cmd_eval(args) -> int:
     runs = report["runs"]
     ok = sum(1 for r in runs if r.get("success"))
     errors = sum(1 for r in runs if r.get("runner_error"))
+    # Fetch episodes whose agent's server did not answer: neither successes nor failures.
+    unavailable = sum(1 for r in runs if r.get("agent_unavailable"))
     minutes = report["wall_time"] / 60
-    print(f"{ok}/{len(runs)} runs succeeded" + (f", {errors} raised (runner_error)" if errors else "")
+    print(f"{ok}/{len(runs) - unavailable} runs succeeded" + (f", {errors} raised (runner_error)" if errors else "")
+          + (f", agent_unavailable: {unavailable} (not scored)" if unavailable else "")
           + f"; {len(runs)} runs in {report['wall_time']:.0f} s on {engine} x {args.workers}"
           + (f" ({len(runs) / minutes:.1f} runs/min)" if minutes > 0 else "") + f"; wrote {out}")
     return 0 if errors == 0 else 1

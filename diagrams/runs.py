@@ -62,7 +62,7 @@ def describe(spec: dict, row: dict) -> str:
         return head
     if spec["robot"] == "fetch":
         return (f"{head}: strict {row.get('success_strict')} lenient {row.get('success_lenient')} "
-                f"decisions {row.get('decisions')}")
+                f"decisions {row.get('decisions')}" + (" [agent unavailable]" if row.get("agent_unavailable") else ""))
     failed = [c.get("reason", "") for c in row.get("outcomes", []) if not c.get("passed")]
     return f"{head}: success {row.get('success')}" + (f" ({'; '.join(failed)})" if failed else "") + \
         (f" [{row.get('status')}: {row.get('error')}]" if row.get("status") not in (None, "ok") else "")

@@ -457,46 +457,69 @@ def test_openai_agent_asks_the_server_for_its_model_once(server):
     assert server.requests[1][3]["model"] == "owmm-8b"
 
 
+def no_wait(seconds):  # the retry loop's sleep in these tests
+    pass
+
+
 def test_openai_agent_model_discovery_failure_is_a_one_line_error():
     from vlm.fetch.openai_agent import OpenAiAgent
 
     url = closed_port_url()
     with pytest.raises(UserError, match="cannot ask the server for its models") as e:
-        OpenAiAgent(url=url, timeout=2.0)
+        OpenAiAgent(url=url, timeout=2.0, sleep=no_wait)
     assert f"{url}/models" in str(e.value) and "\n" not in str(e.value)
 
 
 @pytest.mark.parametrize("server, reason", [
-    ("500", "HTTP 500"), ("not_json", "not JSON"), ("no_choices", "no choices[0].message.content"),
+    ("not_json", "not JSON"), ("no_choices", "no choices[0].message.content"),
 ], indirect=["server"])
-def test_openai_agent_failed_request_is_a_one_line_error_naming_the_url(server, reason, caplog, kin):
+def test_openai_agent_unusable_answer_is_a_one_line_error_naming_the_url(server, reason, caplog, kin):
     from vlm.fetch.openai_agent import OpenAiAgent, OpenAiError
 
-    agent = OpenAiAgent(url=server.url, model="m", timeout=5.0, image_size=16)
+    agent = OpenAiAgent(url=server.url, model="m", timeout=5.0, image_size=16, sleep=no_wait)
     with caplog.at_level("WARNING"), pytest.raises(OpenAiError) as e:
         agent.decide(observation())
     message = str(e.value)
     assert message.startswith(f"{server.url}/chat/completions: ") and reason in message and "\n" not in message
     assert reason in caplog.text
+    assert len(server.requests) == 1  # a healthy server's answer is not asked for again
     action = run_owmm_agent(kin, agent)  # through the agent system: an invalid reply, not a crash
     assert action.reply.startswith("<policy error: OpenAiError: ") and server.url in action.reply
-    assert isinstance(action.parsed, ParseError)
+    assert isinstance(action.parsed, ParseError) and not action.unavailable
+
+
+@pytest.mark.parametrize("server", ["500"], indirect=True)
+def test_openai_agent_server_error_after_the_retries_is_no_reply(server, caplog, kin):
+    from common.http_retry import RetryPolicy, ServerUnavailable
+    from vlm.fetch.openai_agent import OpenAiAgent
+
+    agent = OpenAiAgent(url=server.url, model="m", timeout=5.0, image_size=16, sleep=no_wait,
+                        retry=RetryPolicy(attempts=3, backoff=0.1, max_backoff=0.1, deadline=60.0))
+    with caplog.at_level("WARNING"), pytest.raises(ServerUnavailable) as e:
+        agent.decide(observation())
+    message = str(e.value)
+    assert message.startswith(f"{server.url}/chat/completions: ") and "HTTP 500" in message and "3 tries" in message
+    assert "\n" not in message and "HTTP 500" in caplog.text and len(server.requests) == 3
+    action = run_owmm_agent(kin, agent)  # through the agent system: no reply, not an invalid one
+    assert action.reply == "" and action.parsed is None and "HTTP 500" in action.unavailable
 
 
 def test_openai_agent_closed_port_and_timeout_are_one_line_errors(kin):
-    from vlm.fetch.openai_agent import OpenAiAgent, OpenAiError
+    from common.http_retry import RetryPolicy, ServerUnavailable
+    from vlm.fetch.openai_agent import OpenAiAgent
 
     url = closed_port_url()
-    agent = OpenAiAgent(url=url, model="m", timeout=2.0, image_size=16)
-    with pytest.raises(OpenAiError) as e:
+    agent = OpenAiAgent(url=url, model="m", timeout=2.0, image_size=16, sleep=no_wait)
+    with pytest.raises(ServerUnavailable) as e:
         agent.decide(observation())
     assert str(e.value).startswith(f"{url}/chat/completions: ") and "refused" in str(e.value).lower()
     action = run_owmm_agent(kin, agent)
-    assert url in action.reply and isinstance(action.parsed, ParseError)
+    assert url in action.unavailable and action.parsed is None
     slow = FakeServer("slow")
     try:
-        with pytest.raises(OpenAiError, match="timed out after 0.2 s"):
-            OpenAiAgent(url=slow.url, model="m", timeout=0.2, image_size=16).decide(observation())
+        with pytest.raises(ServerUnavailable, match="timed out after 0.2 s"):
+            OpenAiAgent(url=slow.url, model="m", timeout=0.2, image_size=16, sleep=no_wait,
+                        retry=RetryPolicy(attempts=2)).decide(observation())
     finally:
         slow.close()
 

@@ -71,6 +71,8 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
                  "base": [round(float(v), 3) for v in obs.robot_q[:3]]}
         if p is not None and not p.ok:
             entry["error"] = p.message
+        if action.unavailable:  # no reply: the agent's server did not answer
+            entry["agent_unavailable"] = action.unavailable
         steps_log.append(entry)
         if out_dir is not None:
             from PIL import Image
@@ -152,17 +154,24 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
                 error = error or f"{type(e).__name__}: {e}"
         if evaluated is not None:
             flags, ep_status, last_action = evaluated
+            # An unavailable server's no-reply is the last action, and not a decision.
+            no_reply = 1 if last_action.unavailable else 0
+            replies = last_action.seq - no_reply
+            decide_total = last_action.decide_seconds_total - (last_action.decide_seconds if no_reply else 0.0)
             summary.update({
                 "success_strict": flags.success_strict, "success_lenient": flags.success_lenient,
                 "stages": {"at_object": flags.at_object, "holding": flags.holding, "at_goal": flags.at_goal,
                            "placed": flags.placed},
                 "dead_loop": flags.dead_loop, "dead_loop_reason": flags.dead_loop_reason,
+                # The agent's server did not answer within its retries (done_reason "agent
+                # unavailable"): the episode is not scored, neither a success nor a failure.
+                "agent_unavailable": bool(last_action.unavailable),
                 # Decisions whose outcome is in the history (a reply made in the very tick the
                 # episode ended is not counted; `decisions` counts every reply).
-                "steps": ep_status.seq, "decisions": last_action.seq,
+                "steps": ep_status.seq - (no_reply if ep_status.seq == last_action.seq else 0),
+                "decisions": replies,
                 # the policy's decide alone (moved under timing by app.py eval)
-                "seconds_per_decision": (round(last_action.decide_seconds_total / last_action.seq, 4)
-                                         if last_action.seq else None),
+                "seconds_per_decision": round(decide_total / replies, 4) if replies else None,
                 "done_reason": flags.done_reason or ({"ok": "time limit", "interrupted": "interrupted"}.get(status, "error")),
                 "object_final": [round(v, 4) for _, v in flags.extra],
                 "history": list(ep_status.history),
@@ -171,7 +180,7 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
             summary.update({
                 "success_strict": False, "success_lenient": False,
                 "stages": {"at_object": False, "holding": False, "at_goal": False, "placed": False},
-                "dead_loop": False, "dead_loop_reason": "", "steps": 0, "decisions": 0,
+                "dead_loop": False, "dead_loop_reason": "", "agent_unavailable": False, "steps": 0, "decisions": 0,
                 "done_reason": "interrupted" if status == "interrupted" else "error",
                 "object_final": [], "history": [],
             })

@@ -27,11 +27,13 @@ AGENT_OPTIONS = {
     "expert": (), "replay": (),
     "embedded": ("threads",),
     "hf": ("template", "trust_remote_code", "max_new_tokens", "threads", "image_size"),
-    "openai": ("model", "template", "timeout", "max_tokens", "api_key_env", "image_size"),
+    "openai": ("model", "template", "timeout", "max_tokens", "api_key_env", "image_size",
+               "attempts", "backoff", "max_backoff", "deadline", "jitter_seed"),
 }
 AGENT_SPEC_HELP = ("expert | replay | embedded[:WEIGHTS][,threads=N] | hf:DIR[,template=FILE][,trust_remote_code=1]"
                    "[,max_new_tokens=N][,threads=N][,image_size=PX] | openai:URL[,model=NAME][,template=FILE]"
-                   "[,timeout=S][,max_tokens=N][,api_key_env=VAR][,image_size=PX]")
+                   "[,timeout=S][,max_tokens=N][,api_key_env=VAR][,image_size=PX][,attempts=N][,backoff=S]"
+                   "[,max_backoff=S][,deadline=S][,jitter_seed=N]")
 
 
 @dataclass(frozen=True)

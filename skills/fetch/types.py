@@ -39,6 +39,11 @@ class AgentAction(Immutable):
     # between runs).
     decide_seconds: float = 0.0
     decide_seconds_total: float = 0.0
+    # Not "" when the policy gave no reply because its server did not answer within the
+    # retries (common/http_retry.ServerUnavailable: the failure, one line); `reply` is then
+    # "" and `parsed` None, the dispatcher ends the action as AGENT_UNAVAILABLE and the
+    # monitor ends the episode.
+    unavailable: str = ""
 
 
 @dataclass(frozen=True, kw_only=True)

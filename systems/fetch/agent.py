@@ -6,6 +6,12 @@ The observation boundary (skills/fetch/policies.py): a policy with `decide_privi
 scripted expert) gets a PrivilegedObservation (label image, plant state, pose graph, status);
 any other policy gets only the Observation, and the label and world-state inputs are not
 even evaluated for it.
+
+A policy that raises is an invalid reply (its error goes into the history as a wrong
+decision), except for common/http_retry.ServerUnavailable: the policy's server did not answer
+within its retries, so there is no decision at all; the action says so (`unavailable`), the
+dispatcher ends it as AGENT_UNAVAILABLE, the monitor ends the episode, and this system
+decides no more.
 """
 from __future__ import annotations
 
@@ -16,6 +22,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
 
+from common.http_retry import ServerUnavailable
 from models.fetch.robot import FetchKinematics
 from skills.fetch.policies import PrivilegedObservation, is_privileged, make_observation
 from skills.fetch.pose_graph import PoseGraph
@@ -104,7 +111,8 @@ class OwmmAgent(LeafSystem):
     def _update(self, context, state):
         last: AgentAction = context.get_abstract_state(self._state).get_value()
         status: DispatchStatus = self._status.Eval(context)
-        if status.busy or status.seq != last.seq or status.placed or last.seq >= self._max_steps:
+        if (status.busy or status.seq != last.seq or status.placed or last.seq >= self._max_steps
+                or last.unavailable):
             return EventStatus.DidNothing()
         x = np.asarray(self._robot_state.Eval(context))
         graph = self._graph_of(context)
@@ -121,17 +129,21 @@ class OwmmAgent(LeafSystem):
             world_state=np.asarray(self._world_state.Eval(context)).copy() if self._privileged else None,
             pose_graph=graph, status=status)
         t0 = time.perf_counter()
+        unavailable = ""
         try:
             reply = self._policy.decide_privileged(full) if self._privileged else self._policy.decide(obs)
+        except ServerUnavailable as e:  # no reply at all: not a decision of the agent
+            reply, unavailable = "", " ".join(str(e).split()) or type(e).__name__
         except Exception as e:  # a broken policy is an invalid reply, not a crash
             reply = f"<policy error: {type(e).__name__}: {e}>"
         dt = time.perf_counter() - t0
-        parsed = parse_reply(reply)
+        parsed = None if unavailable else parse_reply(reply)
         action = AgentAction(seq=last.seq + 1, reply=str(reply), parsed=parsed, time=context.get_time(),
-                             decide_seconds=dt, decide_seconds_total=last.decide_seconds_total + dt)
+                             decide_seconds=dt, decide_seconds_total=last.decide_seconds_total + dt,
+                             unavailable=unavailable)
         if self._on_decision is not None:
             self._on_decision(full, action)
         state.get_mutable_abstract_state(self._state).set_value(action)
         state.get_mutable_abstract_state(self._summaries).set_value(
-            tuple(summaries) + (parsed.summarization if parsed.ok else "",))
+            tuple(summaries) + (parsed.summarization if parsed is not None and parsed.ok else "",))
         return EventStatus.Succeeded()

@@ -12,6 +12,8 @@ history line rendered from it (vlm/fetch/actions.py: preconditions, outcomes, te
   -> FetchArm, with the held object's grasp height from the pick so the object is released
   just above the surface.
 - invalid replies: the parser's structured error becomes the outcome; nothing moves.
+- no reply (`action.unavailable`: the agent's server did not answer): AGENT_UNAVAILABLE;
+  nothing moves.
 """
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ from skills.fetch.types import (
     NavCommand,
     NavState,
 )
-from vlm.fetch.actions import ActionResult, Outcome, describe, precondition
+from vlm.fetch.actions import NO_REPLY, UNAVAILABLE, ActionResult, Outcome, describe, precondition
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -163,6 +165,10 @@ class ActionDispatcher(LeafSystem):
 
     def _start(self, context, state, status: DispatchStatus, action: AgentAction):
         p = action.parsed
+        if action.unavailable:
+            self._finish(state, status, action.seq, NO_REPLY, (UNAVAILABLE,),
+                         ActionResult.unavailable(action.unavailable))
+            return
         text = describe(p)
         graph = self._graph_of(context)
         refused = precondition(p, holding=status.holding, has_frame=lambda k: graph.frame(k) is not None)

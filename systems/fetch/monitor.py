@@ -12,8 +12,10 @@ success_lenient: at the end a place action has released the object, and the obje
   (horizontal distance to the surface rectangle), not held.
 dead_loop: the same action with the same arguments `repeats` times in a row, or
   `no_progress` decisions in a row without reaching a new stage.
-The episode ends `settle_time` after a successful place, when the decision budget is spent
-(and the last action finished), on a dead loop (if `stop_on_dead_loop`), or at `max_time`.
+The episode ends `settle_time` after a successful place, when the agent's server did not
+answer (the last outcome is AGENT_UNAVAILABLE: done_reason AGENT_UNAVAILABLE_REASON), when the
+decision budget is spent (and the last action finished), on a dead loop (if
+`stop_on_dead_loop`), or at `max_time`.
 """
 from __future__ import annotations
 
@@ -31,6 +33,9 @@ from skills.fetch.stages import (
     repeated_action,
 )
 from skills.fetch.types import AgentAction, DispatchStatus, StageFlags
+from vlm.fetch.actions import Outcome
+
+AGENT_UNAVAILABLE_REASON = "agent unavailable"
 
 
 class EpisodeMonitor(LeafSystem):
@@ -123,6 +128,8 @@ class EpisodeMonitor(LeafSystem):
         if not done:
             if placed_at >= 0 and time - placed_at >= self._settle:
                 done, why = True, "placed"
+            elif status.outcome is not None and status.outcome.outcome is Outcome.AGENT_UNAVAILABLE:
+                done, why = True, AGENT_UNAVAILABLE_REASON
             elif steps >= self._max_steps and not status.busy and status.seq == steps:
                 done, why = True, "decision budget spent"
             elif dead and self._stop:

@@ -20,9 +20,12 @@ Actions (vlm/fetch/owmm_schema.ACTIONS):
   was dropped: nothing is held any more), OUT_OF_REACH or PLACED (released; the episode's
   last action).
 - an invalid reply: INVALID_REPLY (the parser's message) or NOTHING_TO_PARSE; nothing moves.
+- no reply: AGENT_UNAVAILABLE (the agent's server did not answer within its retries,
+  common/http_retry.py; the failure's message); nothing moves and the episode ends. It is not
+  a decision of the agent: no metric counts it as a wrong one.
 
 A history line is `Step k: ACTION -> OUTCOME`, ACTION from `describe` (e.g.
-`search_scene_frame(3)`, `nav_to_point([400, 300, 600, 500])`, `invalid reply`).
+`search_scene_frame(3)`, `nav_to_point([400, 300, 600, 500])`, `invalid reply`, `no reply`).
 """
 from __future__ import annotations
 
@@ -35,6 +38,8 @@ from vlm.fetch.owmm_schema import ACTIONS, ParseError
 __all__ = ["ACTIONS", "ActionResult", "Outcome", "describe", "history_line", "precondition", "read_line"]
 
 INVALID = "invalid"  # the action kind of an invalid reply
+UNAVAILABLE = "unavailable"  # the action kind of no reply (AGENT_UNAVAILABLE)
+NO_REPLY = "no reply"  # its ACTION text in a history line
 
 
 class Outcome(Enum):
@@ -43,6 +48,7 @@ class Outcome(Enum):
 
     INVALID_REPLY = (INVALID, "{message}")
     NOTHING_TO_PARSE = (INVALID, "invalid reply: nothing to parse")
+    AGENT_UNAVAILABLE = (UNAVAILABLE, "agent unavailable: {message}")
     NO_SCENE_FRAME = ("search_scene_frame", "failed: there is no scene frame {frame}")
     RETRIEVED_FRAME = ("search_scene_frame",
                        "retrieved scene frame {frame}; the next nav_to_point box refers to Image-{frame}")
@@ -75,7 +81,8 @@ class ActionResult:
     """One action's outcome and its parameters: `frame` (RETRIEVED_FRAME, NO_SCENE_FRAME;
     NAV_NO_DEPTH: the scene frame the box was grounded in, 0 the head view), `point` (x, y)
     of the base (NAV_SUCCEEDED) or (x, y, z) of the arm target (OUT_OF_REACH) [m], `gap`
-    (NAV_STOPPED) [m], `kind` ("pick" / "place": the arm command), `message` (INVALID_REPLY)."""
+    (NAV_STOPPED) [m], `kind` ("pick" / "place": the arm command), `message` (INVALID_REPLY,
+    AGENT_UNAVAILABLE)."""
 
     outcome: Outcome
     frame: int = 0
@@ -97,6 +104,11 @@ class ActionResult:
         if parsed is None:
             return cls(Outcome.NOTHING_TO_PARSE)
         return cls(Outcome.INVALID_REPLY, message=parsed.message)
+
+    @classmethod
+    def unavailable(cls, message: str) -> ActionResult:
+        """No reply: the agent's server did not answer (`message`: the failure, one line)."""
+        return cls(Outcome.AGENT_UNAVAILABLE, message=" ".join(str(message).split()))
 
     @classmethod
     def nav_succeeded(cls, x: float, y: float) -> ActionResult:
@@ -202,8 +214,11 @@ def _pattern(template: str) -> re.Pattern:
 
 
 _PATTERNS = tuple((o, _pattern(o.template)) for o in Outcome
-                  if o not in (Outcome.INVALID_REPLY, Outcome.NOTHING_TO_PARSE, Outcome.UNKNOWN_ARM_COMMAND))
-_LINE = re.compile(r"Step \d+: (?P<action>invalid reply|[a-z_]+\([^()]*\)) -> (?P<outcome>.*)\Z", re.DOTALL)
+                  if o not in (Outcome.INVALID_REPLY, Outcome.NOTHING_TO_PARSE, Outcome.AGENT_UNAVAILABLE,
+                               Outcome.UNKNOWN_ARM_COMMAND))
+_LINE = re.compile(r"Step \d+: (?P<action>invalid reply|no reply|[a-z_]+\([^()]*\)) -> (?P<outcome>.*)\Z",
+                   re.DOTALL)
+_UNAVAILABLE_PREFIX = Outcome.AGENT_UNAVAILABLE.template.split("{", 1)[0]
 
 
 def read_line(line: str) -> ActionResult | None:
@@ -218,6 +233,10 @@ def read_line(line: str) -> ActionResult | None:
         if text == Outcome.NOTHING_TO_PARSE.template:
             return ActionResult(Outcome.NOTHING_TO_PARSE)
         return ActionResult(Outcome.INVALID_REPLY, message=text)
+    if action == NO_REPLY:
+        if not text.startswith(_UNAVAILABLE_PREFIX):
+            return None
+        return ActionResult(Outcome.AGENT_UNAVAILABLE, message=text[len(_UNAVAILABLE_PREFIX):])
     kind = action.split("(", 1)[0]
     for o, p in _PATTERNS:
         g = p.match(text)

@@ -5,7 +5,8 @@
     replay                      the scenario's `replies`, in order
     embedded[:WEIGHTS]          the network trained here (vlm/fetch/embedded_agent.py)
     hf:DIR[,options]            a local transformers checkpoint (vlm/fetch/hf_agent.py)
-    openai:URL[,options]        an OpenAI-compatible chat server (vlm/fetch/openai_agent.py)
+    openai:URL[,options]        an OpenAI-compatible chat server (vlm/fetch/openai_agent.py;
+                                its retry limits: common/http_retry.RetryPolicy)
 
 Every policy but the expert gets only the Observation (skills/fetch/policies.py) and
 answers in OWMM-Agent's JSON; its `name` goes into summary.json's `agent`.
@@ -61,12 +62,20 @@ def make_policy(agent: str | AgentSpec, *, replies=()):
                        trust_remote_code=_flag(spec, "trust_remote_code"),
                        max_new_tokens=_number(spec, "max_new_tokens", 512, int, 1, 32768),
                        threads=_number(spec, "threads", 2, int, 1, 64), image_size=image_size)
+    from common.http_retry import RetryPolicy
     from vlm.fetch.openai_agent import OpenAiAgent
 
+    d = RetryPolicy()
+    retry = RetryPolicy(attempts=_number(spec, "attempts", d.attempts, int, 1, 100),
+                        backoff=_number(spec, "backoff", d.backoff, float, 0.0, 3600.0),
+                        max_backoff=_number(spec, "max_backoff", d.max_backoff, float, 0.0, 3600.0),
+                        deadline=_number(spec, "deadline", d.deadline, float, 0.1, 86400.0),
+                        jitter_seed=_number(spec, "jitter_seed", None, int, 0, 2**32 - 1))
     return OpenAiAgent(url=spec.target, model=spec.option("model"), template=spec.option("template"),
                        timeout=_number(spec, "timeout", 120.0, float, 0.1, 3600.0),
                        max_tokens=_number(spec, "max_tokens", 1024, int, 1, 32768),
-                       api_key_env=spec.option("api_key_env", "OPENAI_API_KEY"), image_size=image_size)
+                       api_key_env=spec.option("api_key_env", "OPENAI_API_KEY"), image_size=image_size,
+                       retry=retry.check("--agent openai"))
 
 
 def agent_name(policy) -> str:
