@@ -1,7 +1,7 @@
 """JSON over HTTP with bounded retries, for anything that asks a server for a decision (the
 Fetch agent's `openai:` backend, vlm/fetch/openai_agent.py). The transport is httpx2 (the
 maintained httpx fork the venv already has through huggingface_hub), one connection pool per
-client.
+client, one TLS context per process.
 
 One call (`JsonClient.request`) is at most `RetryPolicy.attempts` tries within
 `RetryPolicy.deadline` seconds:
@@ -26,6 +26,7 @@ waiting.
 from __future__ import annotations
 
 import email.utils
+import functools
 import json
 import logging
 import random
@@ -60,6 +61,13 @@ class ServerUnavailable(RuntimeError):
     def __init__(self, message: str, *, attempts: int, seconds: float):
         super().__init__(message)
         self.attempts, self.seconds = attempts, seconds
+
+
+@functools.cache
+def _tls_context():
+    """httpx2's default verifying TLS context, made once per process (loading the CA store
+    takes ~0.1 s, which every new client would pay again)."""
+    return httpx2.create_ssl_context()
 
 
 def one_line(text, n: int = BODY_EXCERPT) -> str:
@@ -130,7 +138,7 @@ class JsonClient:
         self._headers = headers or (lambda: {})
         self._sleep, self._clock = sleep, clock
         self._rng = rng or random.Random(self.retry.jitter_seed)
-        self._client = httpx2.Client(transport=transport)
+        self._client = httpx2.Client(verify=_tls_context(), transport=transport)
         # Each try of the last call: (what happened, the wait after it [s] or None).
         self.last_tries: list[tuple[str, float | None]] = []
 
