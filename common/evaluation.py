@@ -29,7 +29,8 @@ runner could not get: the worker raised (the exception's first line), or the wor
 process died on every attempt ("worker died (signal 9: SIGKILL), 2 attempts"; a run whose
 worker dies is run once more, common/pool.py; on Ray, Ray retries it). `resume=True` keeps
 the results already in the report (matched by `spec_key`) and runs every other spec again,
-those with a runner error included.
+those with a runner error included, and Fetch episodes whose agent's server never answered
+(`agent_unavailable`: not a result of the agent).
 """
 from __future__ import annotations
 
@@ -283,7 +284,7 @@ def evaluate(specs: Iterable[dict], worker: Callable[[dict], dict], *, workers: 
     if resume and out is not None:
         for row in load_report(out).get("runs", []):
             spec = row.get("spec")
-            if isinstance(spec, dict) and not row.get("runner_error"):
+            if isinstance(spec, dict) and not (row.get("runner_error") or row.get("agent_unavailable")):
                 done[spec_key(spec)] = row
     report = {"engine": engine, "workers": workers, "command": list(command or []), "runs": []}
     if engine == "ray":
@@ -292,7 +293,7 @@ def evaluate(specs: Iterable[dict], worker: Callable[[dict], dict], *, workers: 
     rows: list[dict | None] = [done.get(k) for k in keys]
     todo = [i for i, r in enumerate(rows) if r is None]
     if resume and out is not None and Path(out).exists():
-        log.info("resuming: %d of %d runs already in %s (runs with a runner_error are run again)",
+        log.info("resuming: %d of %d runs already in %s (runs with a runner_error or agent_unavailable are run again)",
                  len(specs) - len(todo), len(specs), out)
     t0 = time.perf_counter()
     bar = None

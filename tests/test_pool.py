@@ -91,6 +91,26 @@ def test_resume_runs_again_the_rows_with_a_runner_error_and_keeps_failed_results
     assert [r["seed"] for r in rows] == [0, 1, 2, 3] and rows[3]["success"] is False
 
 
+def test_resume_runs_again_the_episodes_whose_agent_server_never_answered(tmp_path):
+    out = tmp_path / "r.json"
+    batch = specs(3)
+
+    def server_down_for_seed_1(spec):
+        row = toy_worker(spec)
+        return {**row, "success": False, "agent_unavailable": True} if spec["seed"] == 1 else row
+
+    evaluate(batch, server_down_for_seed_1, out=out, progress=False, in_process=True)
+    calls = []
+
+    def counting(spec):
+        calls.append(spec["seed"])
+        return toy_worker(spec)
+
+    rows = evaluate(batch, counting, out=out, resume=True, progress=False, in_process=True)["runs"]
+    assert calls == [1]
+    assert not rows[1].get("agent_unavailable") and rows[1]["value"] == 1.5
+
+
 def test_pool_yields_every_item_once_and_in_order_restores_item_order():
     pairs = list(run_pool(square, range(7), workers=2, tasks_per_worker=2))
     assert sorted(i for i, _ in pairs) == list(range(7))
