@@ -19,6 +19,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 from scipy.stats import beta, binomtest, norm
 
 CONFIDENCE = 0.95
@@ -123,3 +124,13 @@ def mcnemar(a: Sequence[bool], b: Sequence[bool]) -> McNemar:
     pairs = [(bool(x), bool(y)) for x, y in zip(a, b)]
     return mcnemar_counts(sum(x and not y for x, y in pairs), sum(y and not x for x, y in pairs),
                           both=sum(x and y for x, y in pairs), neither=sum(not x and not y for x, y in pairs))
+
+
+def upper_bound_table(n_max: int, confidence: float = CONFIDENCE):
+    """`upper_bound(k, n)` for every 0 <= k <= n <= n_max as an (n_max+1) x (n_max+1) numpy
+    array indexed [n, k] (1 where k >= n), for vectorised searches."""
+    n, k = np.meshgrid(np.arange(n_max + 1), np.arange(n_max + 1), indexing="ij")
+    table = np.ones((n_max + 1, n_max + 1))
+    ok = k < n
+    table[ok] = beta.ppf(confidence, k[ok] + 1, n[ok] - k[ok])
+    return table

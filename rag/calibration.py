@@ -15,10 +15,19 @@ Method (deterministic, no randomness):
    values of its statistic above its floor, plus the floor (s1: -1, "accept all"; the
    margins: 0, so a query nearest to a near miss is never accepted), so a chosen threshold
    sits halfway between the calibration points it separates.
-3. Among all candidate quadruples, keep those whose conservative accepted-wrong rate
-   (wrong_accepted + 1) / (accepted + 1) is at most TARGET_WRONG_RATE, and choose the one
-   accepting the most correct in-scope queries; ties go to the larger thresholds (safer),
-   compared as (t_s, t_n, t_m, t_g).
+3. The accepted-but-wrong rate is judged by its exact one-sided 95 % upper confidence bound
+   (Clopper-Pearson, common.stats.upper_bound) over the accepted calibration queries, not
+   by the observed rate: 0 wrong out of 73 accepted only shows <= 4.0 %, and showing
+   <= TARGET_WRONG_RATE (2 %) with no wrong answer takes 149 accepted queries.
+   Certified: among the quadruples whose bound is at most the target, choose the one
+   accepting the most correct in-scope queries.
+   Not certifiable (no quadruple's bound reaches the target, as with the ~100 queries of the
+   calibration split): choose the quadruple with the lowest bound, then the most correct
+   queries; the result says `certified: false` with the bound it does reach and the accepted
+   count that would be needed, and a warning is logged. With no wrong answer the lowest
+   bound is the most accepted queries, so this keeps the most coverage that has no
+   accepted-but-wrong calibration answer.
+   Ties go to the larger thresholds (safer), compared as (t_s, t_n, t_m, t_g).
 
 Each mode (two_stage, one_stage) is calibrated separately. `python -m rag.calibration
 --write` stores the result in rag/thresholds.py with fingerprints of what it was computed
@@ -39,6 +48,7 @@ import numpy as np
 
 from common.errors import UserError
 from common.jsonio import dumps
+from common.stats import CONFIDENCE, trials_needed, upper_bound_table
 from rag.abstention import (
     CALIBRATION_SPLIT,
     CALIBRATION_STYLES,
@@ -57,10 +67,11 @@ TEST2_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_phrasings_test2.jsonl"
 # The template generator's paraphrases (one generator, styles not held out): a regression table only.
 LEGACY_SPLIT = REPO_ROOT / "tests" / "data" / "retrieval_paraphrases_test.jsonl"
 THRESHOLDS_MODULE = Path(__file__).resolve().parent / "thresholds.py"
-# Upper bound on the conservative rate of accepted-but-wrong answers on the calibration split.
-# A wrong answer can press an egg with pressing gains; an abstention only costs the task (the
-# fallback is compliant and open), so the bound is strict: with ~100 calibration queries it
-# admits no accepted-but-wrong calibration answer at all.
+# The accepted-but-wrong rate the thresholds should certify (exact one-sided 95 % upper bound
+# on the calibration split). A wrong answer can press an egg with pressing gains; an
+# abstention only costs the task (the fallback is compliant and open), so the target is
+# strict: it takes >= 149 accepted calibration queries with no wrong one, more than the
+# calibration split has, so the fit reports itself uncertified (module docstring, step 3).
 TARGET_WRONG_RATE = 0.02
 
 
@@ -143,60 +154,88 @@ def _candidates(values: np.ndarray, floor: float) -> np.ndarray:
     return np.concatenate([[floor], mids[mids > floor]])
 
 
-def calibrate(obs: list[Observation], *, target: float = TARGET_WRONG_RATE) -> dict:
-    """The thresholds (see the module docstring) and their calibration-split statistics."""
+def calibrate(obs: list[Observation], *, target: float = TARGET_WRONG_RATE, name: str = "") -> dict:
+    """The thresholds (see the module docstring) and their calibration-split statistics;
+    `name` labels the warning logged when the target is not certifiable."""
     s1, m1, mn, m2 = (np.array([getattr(o, k) for o in obs]) for k in ("s1", "m1", "mn", "m2"))
     correct = np.array([o.correct for o in obs], dtype=np.float32)
+    bound = upper_bound_table(len(obs))  # bound[accepted, wrong]
     t_m, t_g = _candidates(m1, 0.0), _candidates(m2, 0.0)
     # pass_m[q, i] = m1[q] >= t_m[i]; for fixed (t_s, t_n) the accepted counts of every
     # (t_m, t_g) pair are one matrix product.
     pass_m = (m1[:, None] >= t_m[None, :]).astype(np.float32)
     pass_g = (m2[:, None] >= t_g[None, :]).astype(np.float32)
-    # (t_s, t_n) in descending order: the first pair reaching a coverage is the larger one,
-    # so only a strictly better coverage replaces the best (the tie rule above). A pair whose
+    # A choice's key, compared as a tuple (larger is better): (certified, the objective, the
+    # correct count); the objective is the correct count when certified, minus the bound
+    # otherwise. (t_s, t_n) in descending order: the first pair reaching a key is the larger
+    # one, so only a strictly better key replaces the best (the tie rule above). A pair whose
     # acceptance mask was seen before, or whose mask cannot beat the best, is skipped.
     best, seen = None, set()
     for ts, tn in itertools.product(_candidates(s1, -1.0)[::-1], _candidates(mn, 0.0)[::-1]):
         mask = (s1 >= ts) & (mn >= tn)
         key = mask.tobytes()
-        if key in seen or (best is not None and (mask & correct.astype(bool)).sum() <= best[0][0]):
+        if key in seen or (best is not None and not _can_beat(best[0], mask, correct, bound)):
             continue
         seen.add(key)
         w = mask.astype(np.float32)
-        n_acc = (pass_m * w[:, None]).T @ pass_g
-        n_good = (pass_m * (w * correct)[:, None]).T @ pass_g
-        good = np.where((n_acc - n_good + 1) / (n_acc + 1) <= target, n_good, -1.0)
-        top = good.max()
-        if top < 0 or (best is not None and top <= best[0][0]):
+        n_acc = np.rint((pass_m * w[:, None]).T @ pass_g).astype(int)
+        n_good = np.rint((pass_m * (w * correct)[:, None]).T @ pass_g).astype(int)
+        ub = bound[n_acc, n_acc - n_good]
+        certified = ub <= target
+        if certified.any():
+            good = np.where(certified, n_good, -1)
+            top = int(good.max())
+            cells, cand = (1, top, top), good == top
+        else:
+            low = ub.min()
+            top = int(n_good[ub == low].max())
+            cells, cand = (0, -float(low), top), (ub == low) & (n_good == top)
+        if best is not None and cells <= best[0]:
             continue
-        i, j = max(map(tuple, np.argwhere(good == top)))  # the larger (t_m, t_g) on ties
-        best = ((int(round(top)), float(ts), float(tn), float(t_m[i]), float(t_g[j])),
-                int(round(n_acc[i, j])), int(round(n_acc[i, j] - n_good[i, j])))
-    if best is None:
-        raise UserError(f"calibration: no thresholds reach an accepted-wrong rate <= {target}")
-    (n_good, ts, tn, tm, tg), n_acc, wrong = best
+        i, j = max(map(tuple, np.argwhere(cand)))  # the larger (t_m, t_g) on ties
+        best = (cells, (float(ts), float(tn), float(t_m[i]), float(t_g[j])),
+                int(n_acc[i, j]), int(n_acc[i, j] - n_good[i, j]), float(ub[i, j]))
+    (ok, _, n_good), (ts, tn, tm, tg), n_acc, wrong, ub = best
     n_in = sum(o.in_scope for o in obs)
+    stats = {"queries": len(obs), "in_scope": n_in, "accepted": n_acc, "accepted_wrong": wrong,
+             "accepted_correct": n_good, "coverage_in_scope": round(n_good / max(n_in, 1), 4),
+             "target_wrong_rate": target, "confidence": CONFIDENCE,
+             "accepted_wrong_upper_bound": round(ub, 4), "certified": bool(ok)}
+    if not ok:
+        stats["accepted_needed"] = trials_needed(target, k=wrong)
+        log.warning("calibration%s: an accepted-but-wrong rate <= %.0f %% is not certifiable with these %d "
+                    "queries: the best thresholds accept %d with %d wrong, exact one-sided %.0f %% upper bound "
+                    "%.1f %% (%d wrong in >= %d accepted would be needed); kept the thresholds with the lowest bound",
+                    f" ({name})" if name else "", 100 * target, len(obs), n_acc, wrong, 100 * CONFIDENCE,
+                    100 * ub, wrong, stats["accepted_needed"])
     return {
         "impedance_min_score": float(max(ts, -1.0)),
         "impedance_min_margin": float(max(tm, 0.0)),
         "impedance_min_near_miss_margin": float(max(tn, 0.0)),
         "gripper_min_margin": float(max(tg, 0.0)),
-        "calibration": {
-            "queries": len(obs), "in_scope": n_in, "accepted": n_acc, "accepted_wrong": wrong,
-            "accepted_correct": n_good, "coverage_in_scope": round(n_good / max(n_in, 1), 4),
-            "target_wrong_rate": target,
-        },
+        "calibration": stats,
     }
+
+
+def _can_beat(best_key: tuple, mask: np.ndarray, correct: np.ndarray, bound: np.ndarray) -> bool:
+    """Whether some choice inside `mask` could have a larger key than `best_key`: a certified
+    best needs more correct queries than it has; an uncertified one a lower bound, and no
+    choice in the mask has a bound below that of 0 wrong out of all the mask accepts."""
+    certified, objective, _ = best_key
+    if certified:
+        return int((mask & correct.astype(bool)).sum()) > objective
+    return bound[int(mask.sum()), 0] < -objective
 
 
 def run(*, retriever, split: Path = CALIBRATION_SPLIT) -> dict:
     rows = load_paraphrases(split, styles=CALIBRATION_STYLES)
-    result = {"method": "grid over midpoints (4 thresholds), max coverage s.t. (wrong+1)/(accepted+1) <= target; see rag/calibration.py",
+    result = {"method": ("grid over midpoints (4 thresholds), max coverage s.t. the exact one-sided 95 % upper bound "
+                         "of the accepted-wrong rate <= target, else the lowest bound; see rag/calibration.py"),
               "styles": list(CALIBRATION_STYLES),
               "fingerprints": fingerprints(impedance=retriever.impedance_db, gripper=retriever.gripper_db, split=split),
               "modes": {}}
     for mode in MODES:
-        result["modes"][mode] = calibrate(observe(retriever, rows, mode=mode))
+        result["modes"][mode] = calibrate(observe(retriever, rows, mode=mode), name=mode)
     return result
 
 

@@ -74,3 +74,12 @@ def test_mcnemar_without_discordant_pairs_is_one():
 def test_mcnemar_needs_paired_outcomes():
     with pytest.raises(ValueError):
         mcnemar([True], [True, False])
+
+
+def test_upper_bound_table_agrees_with_upper_bound():
+    from common.stats import upper_bound_table
+
+    table = upper_bound_table(20)
+    for n in range(21):
+        for k in range(n + 1):
+            assert table[n, k] == pytest.approx(upper_bound(k, n), rel=1e-12)
