@@ -26,21 +26,23 @@ def table(rows: list[dict]) -> str:
     n = len(rows)
     if n == 0:
         return "no episodes"
-    rate = lambda key: sum(1 for r in rows if r.get(key)) / n
-    stage = lambda key: sum(1 for r in rows if r.get("stages", {}).get(key)) / n
+    from common.stats import rate_of
+
+    flags = lambda key: [bool(r.get(key)) for r in rows]  # noqa: E731
+    stage = lambda key: [bool(r.get("stages", {}).get(key)) for r in rows]  # noqa: E731
     sim = sum(r.get("sim_time", 0.0) for r in rows)
     wall = sum(r["timing"].get("wall_time", 0.0) for r in rows)
     cpu = sum(r["timing"].get("cpu_time", 0.0) for r in rows)
     steps = sum(r.get("steps", 0) for r in rows) / n
     lines = [
-        "| metric | value |", "| --- | --- |",
+        "| metric | value (k/n, Wilson 95 % interval) |", "| --- | --- |",
         f"| episodes | {n} |",
-        f"| success (strict) | {100 * rate('success_strict'):.1f} % |",
-        f"| success (lenient, 1.7 m) | {100 * rate('success_lenient'):.1f} % |",
-        f"| stage: at object | {100 * stage('at_object'):.1f} % |",
-        f"| stage: holding | {100 * stage('holding'):.1f} % |",
-        f"| stage: at goal | {100 * stage('at_goal'):.1f} % |",
-        f"| stage: placed | {100 * stage('placed'):.1f} % |",
+        f"| success (strict) | {rate_of(flags('success_strict'))} |",
+        f"| success (lenient, 1.7 m) | {rate_of(flags('success_lenient'))} |",
+        f"| stage: at object | {rate_of(stage('at_object'))} |",
+        f"| stage: holding | {rate_of(stage('holding'))} |",
+        f"| stage: at goal | {rate_of(stage('at_goal'))} |",
+        f"| stage: placed | {rate_of(stage('placed'))} |",
         f"| dead loops | {sum(1 for r in rows if r.get('dead_loop'))} |",
         f"| crashed episodes | {sum(1 for r in rows if r.get('error') or r.get('runner_error'))} |",
         f"| mean decisions per episode | {steps:.1f} |",

@@ -107,7 +107,7 @@ def summarize(records: list[dict]) -> dict:
             "action_accuracy": mean(r["action_ok"] for r in records),
             "frame_accuracy": mean(r["frame_ok"] for r in search), "n_search": len(search),
             "affordance": mean(r["affordance"] for r in box), "n_box": len(box),
-            "iou": mean(ious), "iou50": mean(v >= IOU_THRESHOLD for v in ious),
+            "iou": mean(ious), "iou50": mean(v >= IOU_THRESHOLD for v in ious), "n_iou": len(ious),
             "parse_failure_rate": mean(r["parse_error"] is not None for r in records),
             "ms_median": float(np.median(ms)) if ms else None,
             "ms_p90": float(np.percentile(ms, 90)) if ms else None}
@@ -234,6 +234,17 @@ def _pct(v):
     return "n/a" if v is None else f"{100 * v:.1f} %"
 
 
+def _rate(m: dict, key: str, n_key: str) -> str:
+    """A rate of `summarize` as k/n with its Wilson 95 % interval (k recovered from the mean
+    and its count m[n_key]; the bare percentage when the count is not in the report)."""
+    from common.stats import rate
+
+    v, n = m.get(key), m.get(n_key)
+    if v is None or n is None:
+        return _pct(v)
+    return rate(round(v * n), n)
+
+
 def _num(v, digits=3):
     return "n/a" if v is None else f"{v:.{digits}f}"
 
@@ -244,9 +255,10 @@ def table(metrics: dict) -> str:
     lines = [head, "| --- " * 10 + "|"]
     for name in (*ACTIONS, "all"):
         m = metrics[name]
-        lines.append(f"| {name} | {m['n']} | {_pct(m['decision_accuracy'])} | {_pct(m['action_accuracy'])} "
-                     f"| {_pct(m['frame_accuracy'])} | {_num(m['affordance'])} | {_num(m['iou'])} "
-                     f"| {_pct(m['iou50'])} | {_pct(m['parse_failure_rate'])} | {_num(m['ms_median'], 1)} |")
+        lines.append(f"| {name} | {m['n']} | {_rate(m, 'decision_accuracy', 'n')} | {_rate(m, 'action_accuracy', 'n')} "
+                     f"| {_rate(m, 'frame_accuracy', 'n_search')} | {_num(m['affordance'])} | {_num(m['iou'])} "
+                     f"| {_rate(m, 'iou50', 'n_iou')} | {_rate(m, 'parse_failure_rate', 'n')} "
+                     f"| {_num(m['ms_median'], 1)} |")
     a = REFERENCE["affordance"]
     lines.append(f"| {REFERENCE['name']} | | {100 * REFERENCE['decision_accuracy']:.2f} % | | "
                  f"{100 * REFERENCE['frame_accuracy']:.2f} % | pick {a['pick']:.2f}, place {a['place']:.2f}, "

@@ -129,7 +129,9 @@ def test_owmm_steps_end_to_end(tmp_path, capsys):
             assert (got is None) if value is None else got == pytest.approx(value), (group, key, got, value)
     assert m["all"]["ms_median"] >= 0
     text = capsys.readouterr().out
-    assert "| all | 8 | 62.5 % | 87.5 % | 50.0 % |" in text and "OWMM-VLM-38B" in text
+    from common.stats import rate
+
+    assert f"| all | 8 | {rate(5, 8)} | {rate(7, 8)} | {rate(1, 2)} |" in text and "OWMM-VLM-38B" in text
 
 
 def test_owmm_steps_limit(tmp_path):
@@ -148,7 +150,9 @@ def test_owmm_episodes_table():
              "steps": 4, "decisions": 4, "sim_time": 40.0, "timing": {"wall_time": 20.0, "cpu_time": 20.0}}]
     assert owmm_episodes.seconds_per_decision(rows) == (pytest.approx(5.0), "episode wall time / decisions")
     md = owmm_episodes.table(rows, "embedded")
-    assert "| success (strict) | 50.0 % |" in md and "| dead loops | 1 |" in md
+    from common.stats import rate
+
+    assert f"| success (strict) | {rate(1, 2)} |" in md and "| dead loops | 1 |" in md
     assert "| seconds per decision (episode wall time / decisions) | 5.00 s |" in md
     assert "strict 21.9 %, lenient 51.5 %, 0 dead loops" in md
     for r, spd in zip(rows, (0.2, 0.4)):
