@@ -28,6 +28,7 @@ import sys
 from pathlib import Path
 
 from common.evaluation import evaluate, load_report, spec_key
+from common.stats import interval, mcnemar, rate
 from diagrams.g1.spec import G1RunSpec
 from diagrams.runs import describe, run_row
 from scenarios.g1.outcomes import active_arms
@@ -171,6 +172,7 @@ def main(argv=None) -> int:
     print("| task | condition | " + " | ".join(SETTINGS) + " |")
     print("|---|---|" + "---|" * len(SETTINGS))
     totals = {(s, c): [0, 0] for s in SETTINGS for c in conditions}
+    counts_seen = set()
     for name in names:
         arm = active_arms(load_scenario(name))[0]
         for condition in conditions:
@@ -183,19 +185,40 @@ def main(argv=None) -> int:
                 n_ok = sum(bool(r.get("success")) for r in rs)
                 totals[(setting, condition)][0] += n_ok
                 totals[(setting, condition)][1] += len(rs)
+                counts_seen.add((n_ok, len(rs)))
                 text = (f"{n_ok}/{len(rs)} · {arm_med(rs, arm, 'max_contact_force'):.1f} · "
                         f"{arm_med(rs, arm, 'max_virtual_force'):.1f}")
                 if condition == "obstacle":
                     text += f" (on the obstacle {med(r.get('object_peak_forces', {}).get(OBSTACLE) for r in rs):.1f})"
                 cells.append(text)
             print(f"| {name.removeprefix('g1/')} | {condition} | " + " | ".join(cells) + " |")
+    if counts_seen:
+        print("\nWilson 95 % intervals of the cells' counts: "
+              + ", ".join(f"{k}/{n} {interval(k, n)}" for k, n in sorted(counts_seen, key=lambda c: (c[1], -c[0]))) + ".")
     print("\n| condition | " + " | ".join(SETTINGS) + " |")
     print("|---|" + "---|" * len(SETTINGS))
     for condition in conditions:
-        print(f"| {condition} | " + " | ".join(f"{totals[(s, condition)][0]}/{totals[(s, condition)][1]}"
-                                               for s in SETTINGS) + " |")
-    print("| all | " + " | ".join(f"{sum(totals[(s, c)][0] for c in conditions)}/"
-                                 f"{sum(totals[(s, c)][1] for c in conditions)}" for s in SETTINGS) + " |")
+        print(f"| {condition} | " + " | ".join(rate(*totals[(s, condition)]) for s in SETTINGS) + " |")
+    print("| all | " + " | ".join(rate(sum(totals[(s, c)][0] for c in conditions), sum(totals[(s, c)][1] for c in conditions))
+                                 for s in SETTINGS) + " |")
+
+    def paired(a: str, b: str, condition_list) -> str:
+        """McNemar on the runs of settings a and b on the same scene, condition and seed."""
+        xa, xb = [], []
+        for name in names:
+            for condition in condition_list:
+                for ka, kb in zip(cell[(name, a, condition)], cell[(name, b, condition)]):
+                    if ka in runs and kb in runs:
+                        xa.append(bool(runs[ka].get("success")))
+                        xb.append(bool(runs[kb].get("success")))
+        m = mcnemar(xa, xb)
+        return f"{len(xa)} pairs, {m.only_a} only {a}, {m.only_b} only {b}: p = {m.p_value:.2g}"
+
+    print("\nPaired on the same scene, condition and seed (exact McNemar test, two-sided):")
+    for condition in [*conditions, "all"]:
+        cs = conditions if condition == "all" else [condition]
+        print(f"- {condition}: retrieved vs stiff {paired('retrieved', 'stiff', cs)}; "
+              f"retrieved vs soft {paired('retrieved', 'soft', cs)}")
     failures = [(r["scenario"], r["seed"], failure(r)) for r in report["runs"] if r.get("runner_error")]
     for name, seed, why in failures:
         print(f"note: {name} seed {seed} raised: {why}")
