@@ -266,21 +266,19 @@ def run(args) -> dict:
     }
 
 
-def pct(x) -> str:
-    return "-" if x is None else f"{100 * x:.1f} %"
-
-
 def table(result: dict) -> str:
-    lines = ["| suite | images | task in view: strict | no task in view: abstained |",
+    from common.stats import rate
+
+    lines = ["| suite | images | task in view: strict (Wilson 95 % interval) | no task in view: abstained |",
              "| --- | --- | --- | --- |"]
     for name, s in result["suites"].items():
         t, nt = s["task"], s["no_task"]
-        a = f"{t['strict_correct']}/{t['n']} = {pct(t['strict_accuracy'])}" if t["n"] else "-"
-        b = f"{nt['abstained']}/{nt['n']} = {pct(nt['rate'])}" if nt["n"] else "-"
+        a = rate(t["strict_correct"], t["n"]) if t["n"] else "-"
+        b = rate(nt["abstained"], nt["n"]) if nt["n"] else "-"
         if name == "context_only":
             b += f" (gave the context's own task: {s['gave_that_task']})"
         lines.append(f"| {name} | {s['n']} | {a} | {b} |")
-    lines.append("| paper: Molmo-7B-O on the real G1 | 14 | 13/14 = 92.9 % | - |")
+    lines.append(f"| paper: Molmo-7B-O on the real G1 | 14 | {rate(13, 14)} | - |")
     return "\n".join(lines)
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from common.errors import UserError
 from common.options import check_duration, check_int
-from diagrams.g1.calibrate import calibrate, write, write_database
+from diagrams.g1.calibrate import calibrate, success_text, write, write_database
 from diagrams.runs import parse_seeds
 from rag.schema import IMPEDANCE_PATH
 from scenarios.catalog import resolve
@@ -48,7 +48,7 @@ def cmd_calibrate(args) -> int:
     out = Path(args.out or f"out/calibration/{stem}.json")
     write(result, out)
     for e in result["results"]:
-        print(f"K x{e['k_scale']:g} D x{e['d_scale']:g}: success {e['success_rate']:.0%}, peak contact "
+        print(f"K x{e['k_scale']:g} D x{e['d_scale']:g}: success {success_text(e, len(seeds))}, peak contact "
               f"{e['max_contact_force']:.1f} N, mean |z err| {e['mean_abs_z_err'] * 100:.2f} cm"
               + (f"; {'; '.join(e['failures'])}" if e["failures"] else ""))
     w = result["results"][0]

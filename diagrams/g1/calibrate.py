@@ -29,6 +29,7 @@ from common.envelope import D_MAX, K_MAX
 from common.errors import UserError
 from common.evaluation import evaluate
 from common.jsonio import to_jsonable, write_json
+from common.stats import mcnemar, rate
 from diagrams.g1.spec import G1RunSpec
 from diagrams.runs import describe, run_row
 from scenarios.g1.outcomes import active_arms
@@ -68,9 +69,11 @@ def _median(values) -> float:
 
 
 def score(runs: list[dict]) -> dict:
-    """Success rate, median peak contact force and mean |z error| of a setting's runs."""
+    """Success rate (and each seed's success, for paired comparisons), median peak contact
+    force and mean |z error| of a setting's runs."""
     return {
         "success_rate": sum(bool(r.get("success")) for r in runs) / len(runs),
+        "seed_success": {str(r.get("seed")): bool(r.get("success")) for r in runs},
         "max_contact_force": _median(r.get("max_contact_force") for r in runs),
         "mean_abs_z_err": _median(r.get("mean_abs_z_err") for r in runs),
         "failures": sorted({c["reason"] for r in runs for c in r.get("outcomes", []) if not c.get("passed")}
@@ -135,6 +138,21 @@ def _nan_last(x: float) -> float:
     return float("inf") if x is None or math.isnan(x) else x
 
 
+def success_text(e: dict, n: int) -> str:
+    """A setting's success over its n seeds as k/n with the Wilson 95 % interval."""
+    return rate(round(e["success_rate"] * n), n)
+
+
+def paired_text(a: dict, b: dict) -> str:
+    """"; paired exact McNemar p = ..." for two settings' per-seed successes on the same
+    seeds ("" when the scores do not have them)."""
+    sa, sb = a.get("seed_success"), b.get("seed_success")
+    if not sa or not sb or set(sa) != set(sb):
+        return ""
+    seeds = sorted(sa)
+    return f"; paired exact McNemar p = {mcnemar([sa[k] for k in seeds], [sb[k] for k in seeds]).p_value:.2g}"
+
+
 def own_values(result: dict) -> dict | None:
     """The scores of the entry's own values (scale 1, 1), if the grid has them."""
     return next((e for e in result["results"] if e["k_scale"] == 1 and e["d_scale"] == 1), None)
@@ -160,8 +178,9 @@ def write_database(result: dict, database: Path, *, command: list[str] | None = 
     prov = dict(entry["provenance"])
     prov.pop("simulated_sweep", None)
     paper = prov.get("source") == "paper table"
+    n = len(result["seeds"])
     if paper and own is not None and own["success_rate"] >= winner["success_rate"]:
-        sweep["decision"] = (f"kept the paper's values: they meet the checks in {own['success_rate']:.0%} of the seeds, "
+        sweep["decision"] = (f"kept the paper's values: they meet the checks in {success_text(own, n)} of the seeds, "
                              f"as the best setting does")
         prov["simulated_sweep"] = sweep
         what = f"{entry['id']}: {sweep['decision']}"
@@ -169,13 +188,14 @@ def write_database(result: dict, database: Path, *, command: list[str] | None = 
         previous = {side: {"K": v["K"], "D": v["D"]} for side, v in entry["arms"].items()}
         for side, g in winner["gains"].items():
             entry["arms"][side] = {"K": g["K"], "D": g["D"]}
-        own_text = f"{own['success_rate']:.0%}" if own is not None else "not in the grid"
+        own_text = success_text(own, n) if own is not None else "not in the grid"
         if winner is own:
             sweep["decision"] = (f"confirmed {previous}: the entry's own values are the sweep's best "
                                  f"(success {own_text})")
         else:
             sweep["decision"] = (f"replaced {previous} (success {own_text}) by the winner K x{winner['k_scale']:g}, "
-                                 f"D x{winner['d_scale']:g} (success {winner['success_rate']:.0%})")
+                                 f"D x{winner['d_scale']:g} (success {success_text(winner, n)}"
+                                 f"{paired_text(winner, own) if own is not None else ''})")
         if paper:
             prov = {"source": "simulated sweep", "paper_values": previous, "paper_reference": prov.get("reference", ""),
                     "note": "the paper's values failed in simulation more often than the sweep's winner",
