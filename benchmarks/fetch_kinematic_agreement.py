@@ -57,6 +57,8 @@ def iou(a, b) -> float:
 
 
 def table(rows: list[dict]) -> str:
+    from common.stats import rate
+
     lines = ["| seed | kinematic | physics | decisions (kin / phys) | agreement | CPU s (kin / phys) |",
              "| --- | --- | --- | --- | --- | --- |"]
     same_seq = compared = same = frames = frames_same = refs = refs_same = 0
@@ -86,8 +88,9 @@ def table(rows: list[dict]) -> str:
                      f"{r['kinematic']['cpu']:.1f} / {r['physics']['cpu']:.1f} |")
     all_boxes = [v for vs in boxes.values() for v in vs]
     lines.append("")
-    lines.append(f"{len(rows)} episodes: {same_seq} with the same action sequence; up to the first different action "
-                 f"{same}/{compared} steps agree; search frame ids {frames_same}/{frames}; box image {refs_same}/{refs}; "
+    lines.append(f"{len(rows)} episodes: {rate(same_seq, len(rows))} with the same action sequence; up to the first "
+                 f"different action {rate(same, compared)} steps agree; search frame ids {rate(frames_same, frames)}; "
+                 f"box image {rate(refs_same, refs)} (Wilson 95 % intervals); "
                  f"box IoU mean {sum(all_boxes) / max(1, len(all_boxes)):.3f}")
     for action, vs in sorted(boxes.items()):
         lines.append(f"  {action}: {len(vs)} boxes, IoU mean {sum(vs) / len(vs):.3f}, min {min(vs):.3f}")

@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 from common.jsonio import write_json
+from common.stats import rate
 from diagrams.g1.pipeline import ParameterSource
 from diagrams.g1.run import run_instance
 from models.g1.config import load_station_config
@@ -62,7 +63,7 @@ def main() -> int:
         rows.append(row)
         print(f"| {name} | {row['sim_time']:.1f} | {row['wall_time_median']:.2f} | "
               f"{row['real_time_factor_median']:.2f} | {row['real_time_factor_min']:.2f} | "
-              f"{row['real_time_factor_max']:.2f} | {successes}/{args.repeats} |", flush=True)
+              f"{row['real_time_factor_max']:.2f} | {rate(successes, args.repeats)} |", flush=True)
     overall = statistics.median(r["real_time_factor_median"] for r in rows)
     worst = min(r["real_time_factor_median"] for r in rows)
     print(f"median over scenarios: {overall:.2f} (goal >= 2); slowest scenario {worst:.2f}")

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from cli.options import add_robot_options, spec_from_args
 from common.errors import UserError
-from common.evaluation import evaluate
+from common.evaluation import evaluate, success_summary, summary_lines, write_report
 from common.options import check_int
 from diagrams.runs import check_specs, describe, parse_seeds, run_row
 from scenarios.catalog import resolve
@@ -58,12 +58,16 @@ def cmd_eval(args) -> int:
                       ray_address=args.ray or "local", out=out, resume=args.resume,
                       command=["app.py", *sys.argv[1:]] if sys.argv else [], describe=describe)
     runs = report["runs"]
-    ok = sum(1 for r in runs if r.get("success"))
+    report["summary"] = success_summary(runs)
+    write_report(out, report)
     errors = sum(1 for r in runs if r.get("runner_error"))
     minutes = report["wall_time"] / 60
-    print(f"{ok}/{len(runs)} runs succeeded" + (f", {errors} raised (runner_error)" if errors else "")
+    first, *per_scenario = summary_lines(report["summary"])
+    print(first + (f", {errors} raised (runner_error)" if errors else "")
           + f"; {len(runs)} runs in {report['wall_time']:.0f} s on {engine} x {args.workers}"
           + (f" ({len(runs) / minutes:.1f} runs/min)" if minutes > 0 else "") + f"; wrote {out}")
+    for line in per_scenario:
+        print(line)
     return 0 if errors == 0 else 1
 
 

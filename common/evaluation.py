@@ -21,6 +21,8 @@ The report (`write_report`) is one JSON object:
                a run whose worker raised has `runner_error` (its exception's first line)
                and `success: false`, and the batch goes on
   wall_time    seconds from the start of the batch to the last row
+  summary      (added by app.py eval when the batch ends) `success_summary(runs)`: success
+               counts overall and per scenario with their Wilson 95 % intervals
 It is rewritten (atomically) after every finished run, so an interrupted batch keeps every
 row it finished; `resume=True` skips the specs whose key (`spec_key`) is already there.
 """
@@ -286,3 +288,30 @@ def evaluate(specs: Iterable[dict], worker: Callable[[dict], dict], *, workers: 
             bar.close()
         flush()
     return report
+
+
+def success_summary(runs: list[dict]) -> dict:
+    """The report's success counts, overall and per scenario: {"all": {...}, "scenarios":
+    {name: {...}}}, each {"successes", "runs", "rate", "wilson95": [low, high]}
+    (common/stats.wilson; rate None and the interval [0, 1] without runs)."""
+    from common.stats import wilson
+
+    def counts(rs):
+        k, n = sum(1 for r in rs if r.get("success")), len(rs)
+        return {"successes": k, "runs": n, "rate": k / n if n else None, "wilson95": list(wilson(k, n))}
+
+    names = list(dict.fromkeys(str(r.get("scenario")) for r in runs))
+    return {"all": counts(runs),
+            "scenarios": {name: counts([r for r in runs if str(r.get("scenario")) == name]) for name in names}}
+
+
+def summary_lines(summary: dict) -> list[str]:
+    """"k/n = x % [low, high] runs succeeded" overall, then one line per scenario when there
+    are several (common/stats.rate: Wilson 95 % interval)."""
+    from common.stats import rate
+
+    a = summary["all"]
+    lines = [f"{rate(a['successes'], a['runs'])} runs succeeded"]
+    if len(summary["scenarios"]) > 1:
+        lines += [f"  {name}: {rate(s['successes'], s['runs'])}" for name, s in summary["scenarios"].items()]
+    return lines

@@ -83,3 +83,16 @@ def test_upper_bound_table_agrees_with_upper_bound():
     for n in range(21):
         for k in range(n + 1):
             assert table[n, k] == pytest.approx(upper_bound(k, n), rel=1e-12)
+
+
+def test_eval_summary_counts_successes_per_scenario_with_intervals():
+    from common.evaluation import success_summary, summary_lines
+
+    runs = [{"scenario": "g1/a", "success": True}, {"scenario": "g1/a", "success": True},
+            {"scenario": "g1/b", "success": False, "runner_error": "boom"}]
+    s = success_summary(runs)
+    assert (s["all"]["successes"], s["all"]["runs"]) == (2, 3)
+    assert s["all"]["wilson95"] == pytest.approx(list(wilson(2, 3)))
+    assert s["scenarios"]["g1/b"]["rate"] == 0.0
+    assert summary_lines(s) == [f"{rate(2, 3)} runs succeeded", f"  g1/a: {rate(2, 2)}", f"  g1/b: {rate(0, 1)}"]
+    assert success_summary([])["all"] == {"successes": 0, "runs": 0, "rate": None, "wilson95": [0.0, 1.0]}
