@@ -39,6 +39,7 @@ import time
 import numpy as np
 
 from common.jsonio import write_json
+from common.stats import mcnemar, rate, upper_bound, wilson
 from rag.abstention import (
     CALIBRATION_STYLES,
     MODES,
@@ -79,6 +80,18 @@ def pct(x: float | None) -> str:
     return "-" if x is None else f"{100.0 * x:.1f}%"
 
 
+def cell(r: dict, key: str) -> str:
+    """One figure of `score` as k/n, percentage and Wilson 95 % interval ("-" without queries)."""
+    k, n = r["counts"][key]
+    return "-" if n == 0 else rate(k, n)
+
+
+def wrong_bound(r: dict) -> str:
+    """The exact one-sided 95 % upper bound of the accepted-but-wrong rate (all, of accepted)."""
+    k, n = r["counts"]["accepted_wrong_all"]
+    return "-" if n == 0 else f"<= {100.0 * upper_bound(k, n):.1f} %"
+
+
 def ms(values) -> tuple[float, float]:
     a = np.asarray(values) * 1e3
     return float(np.percentile(a, 50)), float(np.percentile(a, 99))
@@ -104,7 +117,21 @@ def score(pairs) -> dict:
     wrong_in = [(r, x) for r, x in acc_in if (x.impedance.id, x.gripper.id) != (r.impedance_id, r.gripper_id)]
     acc_oos = [(r, x) for r, x in oos if not x.abstained]
     by_kind = {k: [x for r, x in oos if r.kind == k] for k in OOS_KINDS}
+    n_right = len(acc_in) - len(wrong_in)
+    counts = {"top1": [raw, len(ins)],
+              "answered_correctly": [n_right, len(ins)],
+              "abstained_in_scope": [len(ins) - len(acc_in), len(ins)],
+              "accepted_wrong_in_scope": [len(wrong_in), len(acc_in)],
+              "accepted_wrong_all": [len(wrong_in) + len(acc_oos), len(acc_in) + len(acc_oos)],
+              "oos_rejected": [len(oos) - len(acc_oos), len(oos)]}
     return {
+        "counts": counts,
+        # Per in-scope query, in row order (for paired comparisons of two modes on the same queries).
+        "in_scope_flags": {"top1": [right(r, x, lambda x: (x.impedance_stage.top.id, x.gripper_stage.top.id))
+                                    for r, x in ins],
+                           "answered_correctly": [not x.abstained and right(r, x, lambda x: (x.impedance.id, x.gripper.id))
+                                                  for r, x in ins]},
+        "oos_rejected_by_kind_counts": {k: [sum(x.abstained for x in v), len(v)] for k, v in by_kind.items() if v},
         "in_scope": len(ins), "out_of_scope": len(oos),
         "top1": _ratio(raw, len(ins)),
         "top1_impedance": _ratio(sum(x.impedance_stage.top.id == r.impedance_id for r, x in ins), len(ins)),
@@ -132,33 +159,56 @@ def evaluate(retriever: Retriever, rows, mode: str, styles) -> dict:
 def style_table(res: dict, styles, title: str) -> str:
     out = [title, "",
            "| style | mode | in-scope / out-of-scope | top-1 (no abstention) | answered correctly | abstained in-scope "
-           "| accepted but wrong, in-scope (of accepted) | accepted but wrong, all (of accepted) | out-of-scope rejected |",
+           "| accepted but wrong, in-scope (of accepted) | accepted but wrong, all (of accepted; one-sided 95 % bound) "
+           "| out-of-scope rejected |",
            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for style in list(styles) + ["all"]:
         for mode in MODES:
             r = res[mode][style]
             out.append(f"| {style if mode == MODES[0] else ''} | {mode.replace('_', '-')} | {r['in_scope']} / "
-                       f"{r['out_of_scope']} | {pct(r['top1'])} | {pct(r['answered_correctly'])} | "
-                       f"{pct(r['abstained_in_scope'])} | {pct(r['accepted_wrong_in_scope'])} | "
-                       f"{pct(r['accepted_wrong_all'])} ({r['accepted_wrong']}/{r['accepted']}) | "
-                       f"{pct(r['oos_rejected'])} |")
+                       f"{r['out_of_scope']} | {cell(r, 'top1')} | {cell(r, 'answered_correctly')} | "
+                       f"{cell(r, 'abstained_in_scope')} | {cell(r, 'accepted_wrong_in_scope')} | "
+                       f"{cell(r, 'accepted_wrong_all')}; {wrong_bound(r)} | {cell(r, 'oos_rejected')} |")
     a = res["two_stage"]["all"]
-    kinds = ", ".join(f"{k} {pct(v)}" for k, v in a["oos_rejected_by_kind"].items())
+    kinds = ", ".join(f"{k} {rate(*c)}" for k, c in a["oos_rejected_by_kind_counts"].items())
     out.append(f"\nOut-of-scope rejected by kind (two-stage, all styles above): {kinds}.")
+    out.append("\n" + paired_line(res))
     return "\n".join(out)
 
 
-def goals_line(res: dict, title: str = "all held-out styles") -> str:
-    a = res["two_stage"]["all"]
-    checks = [("top-1", a["top1"], ">=", GOALS["top1"]),
-              ("abstained in-scope", a["abstained_in_scope"], "<=", GOALS["abstained_in_scope"]),
-              ("accepted but wrong (all, of accepted)", a["accepted_wrong_all"], "<=", GOALS["accepted_wrong"]),
-              ("out-of-scope rejected", a["oos_rejected"], ">=", GOALS["oos_rejected"])]
+def paired_line(res: dict) -> str:
+    """Two-stage against one-stage on the same in-scope queries (all styles): exact McNemar."""
+    a, b = res["two_stage"]["all"]["in_scope_flags"], res["one_stage"]["all"]["in_scope_flags"]
     parts = []
-    for name, value, op, goal in checks:
-        ok = value is not None and (value >= goal if op == ">=" else value <= goal)
-        parts.append(f"{name} {pct(value)} (goal {op} {pct(goal)}: {'met' if ok else 'MISSED'})")
+    for key, name in (("top1", "top-1"), ("answered_correctly", "answered correctly")):
+        m = mcnemar(a[key], b[key])
+        parts.append(f"{name}: {m.only_a} only two-stage, {m.only_b} only one-stage, p = {m.p_value:.2g}")
+    return "Two-stage vs one-stage, paired on the same in-scope queries (exact McNemar): " + "; ".join(parts) + "."
+
+
+def goals_line(res: dict, title: str = "all held-out styles") -> str:
+    """Each goal against the Wilson 95 % interval of its figure: "met" when the whole interval
+    is on the goal's side, "MISSED" when the whole interval is on the other side, "within
+    noise" otherwise."""
+    a = res["two_stage"]["all"]
+    checks = [("top-1", "top1", ">=", GOALS["top1"]),
+              ("abstained in-scope", "abstained_in_scope", "<=", GOALS["abstained_in_scope"]),
+              ("accepted but wrong (all, of accepted)", "accepted_wrong_all", "<=", GOALS["accepted_wrong"]),
+              ("out-of-scope rejected", "oos_rejected", ">=", GOALS["oos_rejected"])]
+    parts = []
+    for name, key, op, goal in checks:
+        k, n = a["counts"][key]
+        parts.append(f"{name} {cell(a, key)} (goal {op} {pct(goal)}: {goal_verdict(k, n, op, goal)})")
     return f"Goals, two-stage, {title}: " + "; ".join(parts) + "."
+
+
+def goal_verdict(k: int, n: int, op: str, goal: float) -> str:
+    """"met", "MISSED" or "within noise" (the Wilson 95 % interval straddles the goal)."""
+    if n == 0:
+        return "no data"
+    low, high = wilson(k, n)
+    good, bad = (low >= goal, high < goal) if op == ">=" else (high <= goal, low > goal)
+    return "met" if good else "MISSED" if bad else "within noise"
 
 
 def protocol() -> str:
@@ -206,13 +256,17 @@ def threshold_ceiling(retriever: Retriever, sets: dict, folds=CEILING_FOLDS) -> 
 def ceiling_table(rows: list[dict]) -> str:
     out = ["Thresholds refitted on other phrasing sets (two-stage; the last row is in-sample on all three, "
            "an upper bound for this scorer)", "",
-           "| fitted on | scored on | abstained in-scope | accepted but wrong, all (of accepted) | out-of-scope rejected |",
-           "| --- | --- | --- | --- | --- |"]
+           "| fitted on | fit: accepted wrong, one-sided 95 % bound | scored on | abstained in-scope "
+           "| accepted but wrong, all (of accepted; one-sided 95 % bound) | out-of-scope rejected |",
+           "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
+        c = r["calibration"]
+        fit = (f"{c['accepted_wrong']}/{c['accepted']}, <= {100 * c['accepted_wrong_upper_bound']:.1f} % "
+               f"({'certified' if c['certified'] else 'not certified'})")
         for name, v in r["scored"].items():
-            out.append(f"| {' + '.join(r['fitted_on'])} | {name if name != 'all' else 'the same (in-sample)'} | "
-                       f"{pct(v['abstained_in_scope'])} | {pct(v['accepted_wrong_all'])} ({v['accepted_wrong']}/"
-                       f"{v['accepted']}) | {pct(v['oos_rejected'])} |")
+            out.append(f"| {' + '.join(r['fitted_on'])} | {fit} | {name if name != 'all' else 'the same (in-sample)'} | "
+                       f"{cell(v, 'abstained_in_scope')} | {cell(v, 'accepted_wrong_all')}; {wrong_bound(v)} | "
+                       f"{cell(v, 'oos_rejected')} |")
     return "\n".join(out)
 
 
