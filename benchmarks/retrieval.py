@@ -16,7 +16,9 @@ a second set written after the first had been evaluated once.
    correctly, abstained in-scope, accepted but wrong (in-scope answers with a wrong id, of
    the accepted in-scope answers; and, as the calibration counts it, wrong in-scope plus
    accepted out-of-scope, of all accepted) and out-of-scope rejected (by kind: other
-   robot tasks, near misses, nonsense). The calibration styles and the template generator's
+   robot tasks, near misses, nonsense); each as k/n with its Wilson 95 % interval, the
+   accepted-but-wrong rate also with its exact one-sided 95 % upper bound, and two-stage
+   against one-stage paired per query (exact McNemar). The calibration styles and the template generator's
    paraphrases (tests/data/retrieval_paraphrases_test.jsonl, styles not held out) follow
    for reference.
 2. Latency on this CPU, one query at a time: FAISS search after embedding (both stages),
