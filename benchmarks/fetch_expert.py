@@ -5,6 +5,7 @@ over N episodes of a split (default: 100 test episodes) and the real-time factor
     python benchmarks/fetch_expert.py --episodes 100 [--split test] [--offset 0]
         [--scenario scenarios/fetch/pick_place.yaml] [--out out/bench_fetch] [--jobs 1]
     python benchmarks/fetch_expert.py --seeds 900052 900073   # just these episodes
+    python benchmarks/fetch_expert.py --resume --compare OLD/report.json   # re-render, paired with OLD
 
 Each episode is a fresh home (seeded), run through `app.py eval`'s runner (process pool,
 or Ray with --ray). Prints a Markdown table (benchmarks/README.md quotes it) and writes the eval
@@ -58,6 +59,24 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def paired_lines(rows: list[dict], other: list[dict], *, name: str = "the other report") -> list[str]:
+    """Strict and lenient success of `rows` against `other` on the episode seeds both have
+    (before vs after a change, or two agents): k/n of each and the exact McNemar p."""
+    from common.stats import mcnemar, rate
+
+    mine = {r.get("seed"): r for r in rows}
+    theirs = {r.get("seed"): r for r in other}
+    seeds = sorted(set(mine) & set(theirs), key=str)
+    lines = [f"paired with {name} on {len(seeds)} common seeds (exact McNemar, two-sided):"]
+    for key in ("success_strict", "success_lenient"):
+        a = [bool(mine[s].get(key)) for s in seeds]
+        b = [bool(theirs[s].get(key)) for s in seeds]
+        m = mcnemar(a, b)
+        lines.append(f"  {key}: this {rate(sum(a), len(a))}, other {rate(sum(b), len(b))}; "
+                     f"{m.only_a} only here, {m.only_b} only there, p = {m.p_value:.2g}")
+    return lines
+
+
 def add_episode_options(ap: argparse.ArgumentParser, *, out: str) -> None:
     """The options of a benchmark over Fetch episodes (this one and owmm_episodes.py)."""
     from scenarios.fetch.homes import SPLIT_BASE
@@ -72,6 +91,8 @@ def add_episode_options(ap: argparse.ArgumentParser, *, out: str) -> None:
     ap.add_argument("--jobs", type=int, default=1, help="parallel workers of app.py eval's runner")
     ap.add_argument("--ray", metavar="ADDRESS|local", help="run on Ray instead of the process pool")
     ap.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/report.json")
+    ap.add_argument("--compare", metavar="REPORT.json",
+                    help="another eval report of the same seeds (before a change, another agent): print the paired test")
 
 
 def episode_seeds(args) -> list[int]:
@@ -93,6 +114,13 @@ def run_episodes(args, specs: list[dict], *, script: str, argv, table_of) -> int
                       ray_address=args.ray or "local", out=out / "report.json", resume=args.resume,
                       command=[script, *(argv if argv is not None else sys.argv[1:])], describe=describe)
     md = table_of(report["runs"])
+    if getattr(args, "compare", None):
+        from common.evaluation import load_report
+
+        other = load_report(Path(args.compare))
+        if not other:
+            raise SystemExit(f"--compare: no report at {args.compare}")
+        md += "\n\n" + "\n".join(paired_lines(report["runs"], other["runs"], name=args.compare))
     (out / "table.md").write_text(md + "\n")
     print(md)
     print(f"total wall time {time.time() - t0:.0f} s")

@@ -225,3 +225,14 @@ def test_owmm_steps_sorts_the_wrong_decisions_by_kind(tmp_path, capsys):
                 "action": "search_scene_frame", "step": 1}]
     assert owmm_steps.wrong_decisions(records)["wrong_action"] == {"nav_to_point -> search_scene_frame": 1}
     assert owmm_steps.wrong_decisions(records)["wrong_action_first_step"] == 1
+
+
+def test_episode_reports_are_compared_paired_on_their_common_seeds():
+    from benchmarks.fetch_expert import paired_lines
+
+    after = [{"seed": s, "success_strict": s != 3, "success_lenient": True} for s in range(10)]
+    before = [{"seed": s, "success_strict": s not in (3, 4, 5), "success_lenient": s != 9} for s in range(12)]
+    head, strict, lenient = paired_lines(after, before)
+    assert "10 common seeds" in head
+    assert "2 only here, 0 only there, p = 0.5" in strict
+    assert "1 only here, 0 only there, p = 1" in lenient
