@@ -29,8 +29,12 @@ def table(rows: list[dict]) -> str:
         return "no episodes"
     from common.stats import rate_of
 
-    flags = lambda key: [bool(r.get(key)) for r in rows]  # noqa: E731
-    stage = lambda key: [bool(r.get("stages", {}).get(key)) for r in rows]  # noqa: E731
+    def flags(key):
+        return [bool(r.get(key)) for r in rows]
+
+    def stage(key):
+        return [bool(r.get("stages", {}).get(key)) for r in rows]
+
     sim = sum(r.get("sim_time", 0.0) for r in rows)
     wall = sum(r["timing"].get("wall_time", 0.0) for r in rows)
     cpu = sum(r["timing"].get("cpu_time", 0.0) for r in rows)

@@ -161,8 +161,8 @@ def evaluate(retriever: Retriever, rows, mode: str, styles) -> dict:
 def style_table(res: dict, styles, title: str) -> str:
     out = [title, "",
            "| style | mode | in-scope / out-of-scope | top-1 (no abstention) | answered correctly | abstained in-scope "
-           "| accepted but wrong, in-scope (of accepted) | accepted but wrong, all (of accepted; one-sided 95 % bound) "
-           "| out-of-scope rejected |",
+           ("| accepted but wrong, in-scope (of accepted) | accepted but wrong, all (of accepted; one-sided 95 % bound) "
+            "| out-of-scope rejected |"),
            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for style in list(styles) + ["all"]:
         for mode in MODES:
@@ -258,8 +258,8 @@ def threshold_ceiling(retriever: Retriever, sets: dict, folds=CEILING_FOLDS) -> 
 def ceiling_table(rows: list[dict]) -> str:
     out = ["Thresholds refitted on other phrasing sets (two-stage; the last row is in-sample on all three, "
            "an upper bound for this scorer)", "",
-           "| fitted on | fit: accepted wrong, one-sided 95 % bound | scored on | abstained in-scope "
-           "| accepted but wrong, all (of accepted; one-sided 95 % bound) | out-of-scope rejected |",
+           ("| fitted on | fit: accepted wrong, one-sided 95 % bound | scored on | abstained in-scope "
+            "| accepted but wrong, all (of accepted; one-sided 95 % bound) | out-of-scope rejected |"),
            "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         c = r["calibration"]

@@ -1,7 +1,15 @@
 import pytest
 from scipy.stats import binomtest
 
-from common.stats import interval, mcnemar, mcnemar_counts, rate, trials_needed, upper_bound, wilson
+from common.stats import (
+    interval,
+    mcnemar,
+    mcnemar_counts,
+    rate,
+    trials_needed,
+    upper_bound,
+    wilson,
+)
 
 
 @pytest.mark.parametrize("k, n", [(98, 100), (5, 5), (0, 5), (96, 100), (13, 14), (1, 1), (0, 73), (50, 100)])
