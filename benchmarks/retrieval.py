@@ -160,8 +160,8 @@ def evaluate(retriever: Retriever, rows, mode: str, styles) -> dict:
 
 def style_table(res: dict, styles, title: str) -> str:
     out = [title, "",
-           "| style | mode | in-scope / out-of-scope | top-1 (no abstention) | answered correctly | abstained in-scope "
-           ("| accepted but wrong, in-scope (of accepted) | accepted but wrong, all (of accepted; one-sided 95 % bound) "
+           ("| style | mode | in-scope / out-of-scope | top-1 (no abstention) | answered correctly | abstained in-scope "
+            "| accepted but wrong, in-scope (of accepted) | accepted but wrong, all (of accepted; one-sided 95 % bound) "
             "| out-of-scope rejected |"),
            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for style in list(styles) + ["all"]:
@@ -180,7 +180,9 @@ def style_table(res: dict, styles, title: str) -> str:
 
 def paired_line(res: dict) -> str:
     """Two-stage against one-stage on the same in-scope queries (all styles): exact McNemar."""
-    a, b = res["two_stage"]["all"]["in_scope_flags"], res["one_stage"]["all"]["in_scope_flags"]
+    a, b = res["two_stage"]["all"].get("in_scope_flags"), res["one_stage"]["all"].get("in_scope_flags")
+    if a is None or b is None:  # a report written before the flags were kept
+        return "Two-stage vs one-stage, paired: not in this report."
     parts = []
     for key, name in (("top1", "top-1"), ("answered_correctly", "answered correctly")):
         m = mcnemar(a[key], b[key])
