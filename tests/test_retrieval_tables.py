@@ -1,5 +1,11 @@
 """benchmarks/retrieval.py's tables: intervals, goal verdicts and the paired line (no embedder)."""
-from benchmarks.retrieval import cell, goal_verdict, paired_line, style_table, wrong_bound
+from benchmarks.retrieval import (
+    cell,
+    goal_verdict,
+    paired_line,
+    style_table,
+    wrong_bound,
+)
 
 
 def _score(top1, answered, abstained, wrong_in, wrong_all, oos):
