@@ -5,6 +5,7 @@ over N episodes of a split (default: 100 test episodes) and the real-time factor
     python benchmarks/fetch_expert.py --episodes 100 [--split test] [--offset 0]
         [--scenario scenarios/fetch/pick_place.yaml] [--out out/bench_fetch] [--jobs 1]
     python benchmarks/fetch_expert.py --seeds 900052 900073   # just these episodes
+    python benchmarks/fetch_expert.py --resume --compare OLD/report.json   # re-render, paired with OLD
 
 Each episode is a fresh home (seeded), run through `app.py eval`'s runner (process pool,
 or Ray with --ray). Prints a Markdown table (benchmarks/README.md quotes it) and writes the eval
@@ -26,21 +27,27 @@ def table(rows: list[dict]) -> str:
     n = len(rows)
     if n == 0:
         return "no episodes"
-    rate = lambda key: sum(1 for r in rows if r.get(key)) / n
-    stage = lambda key: sum(1 for r in rows if r.get("stages", {}).get(key)) / n
+    from common.stats import rate_of
+
+    def flags(key):
+        return [bool(r.get(key)) for r in rows]
+
+    def stage(key):
+        return [bool(r.get("stages", {}).get(key)) for r in rows]
+
     sim = sum(r.get("sim_time", 0.0) for r in rows)
     wall = sum(r["timing"].get("wall_time", 0.0) for r in rows)
     cpu = sum(r["timing"].get("cpu_time", 0.0) for r in rows)
     steps = sum(r.get("steps", 0) for r in rows) / n
     lines = [
-        "| metric | value |", "| --- | --- |",
+        "| metric | value (k/n, Wilson 95 % interval) |", "| --- | --- |",
         f"| episodes | {n} |",
-        f"| success (strict) | {100 * rate('success_strict'):.1f} % |",
-        f"| success (lenient, 1.7 m) | {100 * rate('success_lenient'):.1f} % |",
-        f"| stage: at object | {100 * stage('at_object'):.1f} % |",
-        f"| stage: holding | {100 * stage('holding'):.1f} % |",
-        f"| stage: at goal | {100 * stage('at_goal'):.1f} % |",
-        f"| stage: placed | {100 * stage('placed'):.1f} % |",
+        f"| success (strict) | {rate_of(flags('success_strict'))} |",
+        f"| success (lenient, 1.7 m) | {rate_of(flags('success_lenient'))} |",
+        f"| stage: at object | {rate_of(stage('at_object'))} |",
+        f"| stage: holding | {rate_of(stage('holding'))} |",
+        f"| stage: at goal | {rate_of(stage('at_goal'))} |",
+        f"| stage: placed | {rate_of(stage('placed'))} |",
         f"| dead loops | {sum(1 for r in rows if r.get('dead_loop'))} |",
         f"| crashed episodes | {sum(1 for r in rows if r.get('error') or r.get('runner_error'))} |",
         f"| mean decisions per episode | {steps:.1f} |",
@@ -54,6 +61,24 @@ def table(rows: list[dict]) -> str:
         lines.append(f"| real-time factor per episode, median (wall / CPU time) | {statistics.median(wall_rtf):.2f} / "
                      f"{statistics.median(cpu_rtf):.2f} |")
     return "\n".join(lines)
+
+
+def paired_lines(rows: list[dict], other: list[dict], *, name: str = "the other report") -> list[str]:
+    """Strict and lenient success of `rows` against `other` on the episode seeds both have
+    (before vs after a change, or two agents): k/n of each and the exact McNemar p."""
+    from common.stats import mcnemar, rate
+
+    mine = {r.get("seed"): r for r in rows}
+    theirs = {r.get("seed"): r for r in other}
+    seeds = sorted(set(mine) & set(theirs), key=str)
+    lines = [f"paired with {name} on {len(seeds)} common seeds (exact McNemar, two-sided):"]
+    for key in ("success_strict", "success_lenient"):
+        a = [bool(mine[s].get(key)) for s in seeds]
+        b = [bool(theirs[s].get(key)) for s in seeds]
+        m = mcnemar(a, b)
+        lines.append(f"  {key}: this {rate(sum(a), len(a))}, other {rate(sum(b), len(b))}; "
+                     f"{m.only_a} only here, {m.only_b} only there, p = {m.p_value:.2g}")
+    return lines
 
 
 def add_episode_options(ap: argparse.ArgumentParser, *, out: str) -> None:
@@ -70,6 +95,8 @@ def add_episode_options(ap: argparse.ArgumentParser, *, out: str) -> None:
     ap.add_argument("--jobs", type=int, default=1, help="parallel workers of app.py eval's runner")
     ap.add_argument("--ray", metavar="ADDRESS|local", help="run on Ray instead of the process pool")
     ap.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/report.json")
+    ap.add_argument("--compare", metavar="REPORT.json",
+                    help="another eval report of the same seeds (before a change, another agent): print the paired test")
 
 
 def episode_seeds(args) -> list[int]:
@@ -91,6 +118,13 @@ def run_episodes(args, specs: list[dict], *, script: str, argv, table_of) -> int
                       ray_address=args.ray or "local", out=out / "report.json", resume=args.resume,
                       command=[script, *(argv if argv is not None else sys.argv[1:])], describe=describe)
     md = table_of(report["runs"])
+    if getattr(args, "compare", None):
+        from common.evaluation import load_report
+
+        other = load_report(Path(args.compare))
+        if not other:
+            raise SystemExit(f"--compare: no report at {args.compare}")
+        md += "\n\n" + "\n".join(paired_lines(report["runs"], other["runs"], name=args.compare))
     (out / "table.md").write_text(md + "\n")
     print(md)
     print(f"total wall time {time.time() - t0:.0f} s")

@@ -31,7 +31,7 @@ from pathlib import Path
 
 from cli.options import add_robot_options, spec_from_args
 from common.errors import UserError
-from common.evaluation import evaluate
+from common.evaluation import evaluate, success_summary, summary_lines, write_report
 from common.options import check_int
 from diagrams.runs import check_specs, describe, parse_seeds, run_row
 from scenarios.catalog import resolve
@@ -63,16 +63,19 @@ def cmd_eval(args) -> int:
                       ray_address=args.ray or "local", out=out, resume=args.resume,
                       command=["app.py", *sys.argv[1:]] if sys.argv else [], describe=describe)
     runs = report["runs"]
-    ok = sum(1 for r in runs if r.get("success"))
+    report["summary"] = success_summary(runs)
+    write_report(out, report)
     errors = sum(1 for r in runs if r.get("runner_error"))
     # Fetch episodes whose agent's server did not answer: neither successes nor failures.
     unavailable = sum(1 for r in runs if r.get("agent_unavailable"))
     minutes = report["wall_time"] / 60
-    print(f"{ok}/{len(runs) - unavailable} runs succeeded"
-          + (f", {errors} runner errors (--resume runs them again)" if errors else "")
+    first, *per_scenario = summary_lines(report["summary"])
+    print(first + (f", {errors} runner errors (--resume runs them again)" if errors else "")
           + (f", agent_unavailable: {unavailable} (not scored; --resume runs them again)" if unavailable else "")
           + f"; {len(runs)} runs in {report['wall_time']:.0f} s on {engine} x {args.workers}"
           + (f" ({len(runs) / minutes:.1f} runs/min)" if minutes > 0 else "") + f"; wrote {out}")
+    for line in per_scenario:
+        print(line)
     return 0 if errors == 0 else 1
 
 

@@ -19,6 +19,9 @@ The report (`write_report`) is one JSON object:
   command      the command line (list of arguments)
   runs         one object per run, in spec order: the spec's fields, then the row's
   wall_time    seconds from the start of the batch to the last row
+  summary      (added by app.py eval when the batch ends) `success_summary(runs)`: success
+               counts overall and per scenario with their Wilson 95 % intervals, over
+               the scored rows (runner errors and agent_unavailable counted beside them)
 It is rewritten (atomically) after every finished run, so an interrupted batch keeps every
 row it finished.
 
@@ -337,3 +340,41 @@ def evaluate(specs: Iterable[dict], worker: Callable[[dict], dict], *, workers: 
             bar.close()
         flush()
     return report
+
+
+def scored(row: dict) -> bool:
+    """Whether a row counts in a success rate: a result, not a runner error and not a Fetch
+    episode whose agent's server never answered (`agent_unavailable`)."""
+    return not (row.get("runner_error") or row.get("agent_unavailable"))
+
+
+def success_summary(runs: list[dict]) -> dict:
+    """The report's success counts, overall and per scenario: {"all": {...}, "scenarios":
+    {name: {...}}}, each {"successes", "runs", "rate", "wilson95": [low, high],
+    "runner_errors", "agent_unavailable"}. `runs` and the rate count scored rows only
+    (`scored`); the rows left out are counted beside them (common/stats.wilson; rate None
+    and the interval [0, 1] without scored runs)."""
+    from common.stats import wilson
+
+    def counts(rs):
+        ok = [r for r in rs if scored(r)]
+        k, n = sum(1 for r in ok if r.get("success")), len(ok)
+        return {"successes": k, "runs": n, "rate": k / n if n else None, "wilson95": list(wilson(k, n)),
+                "runner_errors": sum(1 for r in rs if r.get("runner_error")),
+                "agent_unavailable": sum(1 for r in rs if r.get("agent_unavailable") and not r.get("runner_error"))}
+
+    names = list(dict.fromkeys(str(r.get("scenario")) for r in runs))
+    return {"all": counts(runs),
+            "scenarios": {name: counts([r for r in runs if str(r.get("scenario")) == name]) for name in names}}
+
+
+def summary_lines(summary: dict) -> list[str]:
+    """"k/n = x % [low, high] runs succeeded" overall, then one line per scenario when there
+    are several (common/stats.rate: Wilson 95 % interval)."""
+    from common.stats import rate
+
+    a = summary["all"]
+    lines = [f"{rate(a['successes'], a['runs'])} runs succeeded"]
+    if len(summary["scenarios"]) > 1:
+        lines += [f"  {name}: {rate(s['successes'], s['runs'])}" for name, s in summary["scenarios"].items()]
+    return lines
