@@ -40,6 +40,9 @@ G1_OPTIONS = (
     Option("--gripper-angle", "gripper_angle", dict(action="append", metavar="[ARM:]RAD",
                                                     help="pin the gripper closing angle in radians (e.g. right:0.22); "
                                                          "repeatable")),
+    Option("--control", "control", dict(choices=["position", "torque"], metavar="position|torque",
+                                        help="arm control: impedance -> differential IK -> joint PD (position, "
+                                             "default, the paper's) or torque-level Cartesian impedance (torque)")),
     Option("--perturb", "perturb", dict(action="append", metavar="height=M|shift=M|obstacle",
                                         help="model error the controller does not know: table top M metres higher "
                                              "(-: lower), objects shifted M metres in a seeded direction, a soft foam "

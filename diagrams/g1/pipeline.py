@@ -11,6 +11,10 @@ and everything that decides around it.
     station (body poses, contact results, robot state) ─► Telemetry ─► VectorLogSink
     station.contact_results ─► ContactPeaks (plant step) ─► Telemetry (peak columns)
 
+That is the position path (`control="position"`, the paper's). With `control="torque"` the
+arms run on TorqueImpedance_{side} instead of CartesianImpedance, differential IK and the
+arm joints' PD (diagrams/g1/torque_control.py); the rest is the same.
+
 .. pydrake_system::
 
     name: g1_tabletop
@@ -56,6 +60,7 @@ from pydrake.systems.primitives import (
 from common.envelope import GRIPPER_CLOSED, GRIPPER_OPEN
 from common.types import ARMS, ArmParameters, ControlParameters, TaskInference
 from diagrams.g1.station import G1Station, actuator_order, build_g1_station
+from diagrams.g1.torque_control import add_torque_arms
 from models.g1.config import G1StationConfig, load_station_config
 from models.g1.robot import ControlPlant, arm_joint_names, finger_joint_names
 from models.g1.scene import resolve_frame_pose
@@ -114,6 +119,8 @@ class G1Pipeline:
     logger: VectorLogSink
     # Names of the telemetry vector's entries (timeseries.csv columns after "time").
     telemetry_columns: tuple[str, ...]
+    # How the arms are controlled: "position" or "torque".
+    control: str = "position"
 
 
 def motion_plans(instance: Instance, *, X_WT: RigidTransform, X_WO: dict, X_WH: dict) -> dict[str, ArmPlan]:
@@ -226,16 +233,22 @@ def add_parameter_source(builder, source: ParameterSource, cfg: G1StationConfig,
 
 def build_g1_pipeline(instance: Instance, *, source: ParameterSource | None = None,
                       control_parameters: ControlParameters | None = None, meshcat=None,
-                      camera: bool = True, cfg: G1StationConfig | None = None) -> G1Pipeline:
+                      camera: bool = True, cfg: G1StationConfig | None = None,
+                      control: str = "position") -> G1Pipeline:
     """The top-level Diagram for one randomized scenario instance. `control_parameters` is
     shorthand for ParameterSource(pinned=control_parameters); `cfg` replaces
     models/g1/g1_station.yaml (e.g. a benchmark's variant). A VLM source always gets the
-    camera. Call initialize_context on the context before simulating."""
+    camera. `control` "position" (default) runs the arms through impedance → differential
+    IK → joint PD, "torque" through the torque-level Cartesian impedance
+    (diagrams/g1/torque_control.py). Call initialize_context on the context before
+    simulating."""
     cfg = cfg or load_station_config()
+    arm_control = control  # (`control` names the control plant below)
     if source is None:
         source = ParameterSource(pinned=control_parameters)
     builder = DiagramBuilder()
-    st = build_g1_station(instance, cfg=cfg, meshcat=meshcat, camera=camera or source.vlm is not None)
+    st = build_g1_station(instance, cfg=cfg, meshcat=meshcat, camera=camera or source.vlm is not None,
+                          arm_control=arm_control)
     station = builder.AddSystem(st.diagram)
     control, X_WH = st.control, st.X_WH
 
@@ -249,50 +262,60 @@ def build_g1_pipeline(instance: Instance, *, source: ParameterSource | None = No
     params_port, task_port = add_parameter_source(builder, source, cfg, image_port,
                                                   initial_angles=initial_finger_angles(instance))
 
-    # Compliance: per arm, an external-force estimate from the joint controllers' torques
-    # drives the virtual mass-spring-damper between desired and compliant hand pose.
-    compliant, impedance, estimators = {}, {}, {}
-    ic = cfg.impedance
-    for side in ARMS:
-        hand = control.plant.GetFrameByName(f"{side}_hand", control.g1)
-        velocity_indices = [control.plant.GetJointByName(n).velocity_start() for n in arm_joint_names(side)]
-        est = builder.AddSystem(ExternalForceEstimator(
-            plant=control.plant, hand_frame=hand, velocity_indices=velocity_indices,
-            observer_gain=ic.observer_gain, name=f"force_estimator_{side}"))
-        builder.Connect(station.GetOutputPort("robot_state"), est.get_state_input_port())
-        builder.Connect(station.GetOutputPort("net_actuation"), est.get_actuation_input_port())
-        imp = builder.AddSystem(CartesianImpedance(
-            arm=side, virtual_mass=ic.virtual_mass, period=ic.period, k_scale=ic.k_si_per_unit,
-            d_scale=ic.d_si_per_unit, X_WC_initial=X_WH[f"{side}_hand"], name=f"impedance_{side}"))
-        builder.Connect(params_port, imp.get_control_parameters_input_port())
-        builder.Connect(hand_motion.get_pose_output_port(side), imp.get_X_WD_input_port())
-        builder.Connect(est.get_F_ext_output_port(), imp.get_F_ext_input_port())
-        compliant[side] = imp.get_X_WC_output_port()
-        impedance[side], estimators[side] = imp, est
+    if arm_control == "torque":
+        # Torque mode (diagrams/g1/torque_control.py): the arms' joints take the torque-level
+        # Cartesian impedance's torques; the desired pose is the target the telemetry reports.
+        virtual, estimated = add_torque_arms(builder, station=station, st=st, cfg=cfg,
+                                             params_port=params_port, hand_motion=hand_motion)
+        compliant = {side: hand_motion.get_pose_output_port(side) for side in ARMS}
+    else:
+        # Compliance: per arm, an external-force estimate from the joint controllers' torques
+        # drives the virtual mass-spring-damper between desired and compliant hand pose.
+        compliant, impedance, estimators = {}, {}, {}
+        ic = cfg.impedance
+        for side in ARMS:
+            hand = control.plant.GetFrameByName(f"{side}_hand", control.g1)
+            velocity_indices = [control.plant.GetJointByName(n).velocity_start() for n in arm_joint_names(side)]
+            est = builder.AddSystem(ExternalForceEstimator(
+                plant=control.plant, hand_frame=hand, velocity_indices=velocity_indices,
+                observer_gain=ic.observer_gain, name=f"force_estimator_{side}"))
+            builder.Connect(station.GetOutputPort("robot_state"), est.get_state_input_port())
+            builder.Connect(station.GetOutputPort("net_actuation"), est.get_actuation_input_port())
+            imp = builder.AddSystem(CartesianImpedance(
+                arm=side, virtual_mass=ic.virtual_mass, period=ic.period, k_scale=ic.k_si_per_unit,
+                d_scale=ic.d_si_per_unit, X_WC_initial=X_WH[f"{side}_hand"], name=f"impedance_{side}"))
+            builder.Connect(params_port, imp.get_control_parameters_input_port())
+            builder.Connect(hand_motion.get_pose_output_port(side), imp.get_X_WD_input_port())
+            builder.Connect(est.get_F_ext_output_port(), imp.get_F_ext_input_port())
+            compliant[side] = imp.get_X_WC_output_port()
+            impedance[side], estimators[side] = imp, est
 
-    ik, frames, active_indices = make_diff_ik(control, cfg)
-    builder.AddSystem(ik)
-    bus = builder.AddNamedSystem("hand_pose_bus", BusCreator())
-    for side, frame in zip(ARMS, frames):
-        port = bus.DeclareAbstractInputPort(frame, Value(RigidTransform()))
-        builder.Connect(compliant[side], port)
-    builder.Connect(bus.get_output_port(), ik.GetInputPort("desired_poses"))
-    builder.Connect(station.GetOutputPort("robot_state"), ik.GetInputPort("estimated_state"))
-    nominal = builder.AddNamedSystem("nominal_posture", ConstantVectorSource(control.q0))
-    builder.Connect(nominal.get_output_port(), ik.GetInputPort("nominal_posture"))
+        ik, frames, active_indices = make_diff_ik(control, cfg)
+        builder.AddSystem(ik)
+        bus = builder.AddNamedSystem("hand_pose_bus", BusCreator())
+        for side, frame in zip(ARMS, frames):
+            port = bus.DeclareAbstractInputPort(frame, Value(RigidTransform()))
+            builder.Connect(compliant[side], port)
+        builder.Connect(bus.get_output_port(), ik.GetInputPort("desired_poses"))
+        builder.Connect(station.GetOutputPort("robot_state"), ik.GetInputPort("estimated_state"))
+        nominal = builder.AddNamedSystem("nominal_posture", ConstantVectorSource(control.q0))
+        builder.Connect(nominal.get_output_port(), ik.GetInputPort("nominal_posture"))
 
-    finger_idx = {side: [control.plant.GetJointByName(n).position_start() for n in finger_joint_names(side)]
-                  for side in ARMS}
-    targets = builder.AddNamedSystem("joint_targets", JointTargets(
-        hold_positions=control.q0, active_indices=active_indices, finger_indices=finger_idx,
-        actuator_order=actuator_order(st.plant, st.g1), open_angle=cfg.gripper.finger_lower,
-        period=cfg.control.diff_ik_period,
-        position_limits=(control.plant.GetPositionLowerLimits(), control.plant.GetPositionUpperLimits())))
-    builder.Connect(ik.GetOutputPort("commanded_position"), targets.GetInputPort("arm_position"))
-    builder.Connect(ik.GetOutputPort("commanded_velocity"), targets.GetInputPort("arm_velocity"))
-    builder.Connect(hand_motion.get_gripper_output_port(), targets.GetInputPort("gripper_command"))
-    builder.Connect(params_port, targets.GetInputPort("control_parameters"))
-    builder.Connect(targets.GetOutputPort("desired_state"), station.GetInputPort("desired_state"))
+        finger_idx = {side: [control.plant.GetJointByName(n).position_start() for n in finger_joint_names(side)]
+                      for side in ARMS}
+        targets = builder.AddNamedSystem("joint_targets", JointTargets(
+            hold_positions=control.q0, active_indices=active_indices, finger_indices=finger_idx,
+            actuator_order=actuator_order(st.plant, st.g1), open_angle=cfg.gripper.finger_lower,
+            period=cfg.control.diff_ik_period,
+            position_limits=(control.plant.GetPositionLowerLimits(), control.plant.GetPositionUpperLimits())))
+        builder.Connect(ik.GetOutputPort("commanded_position"), targets.GetInputPort("arm_position"))
+        builder.Connect(ik.GetOutputPort("commanded_velocity"), targets.GetInputPort("arm_velocity"))
+        builder.Connect(hand_motion.get_gripper_output_port(), targets.GetInputPort("gripper_command"))
+        builder.Connect(params_port, targets.GetInputPort("control_parameters"))
+        builder.Connect(targets.GetOutputPort("desired_state"), station.GetInputPort("desired_state"))
+
+        virtual = {side: impedance[side].get_virtual_force_output_port() for side in ARMS}
+        estimated = {side: estimators[side].get_F_ext_output_port() for side in ARMS}
 
     # Telemetry: measured finger angle = finger a of each hand.
     plant, g1 = st.plant, st.g1
@@ -321,8 +344,8 @@ def build_g1_pipeline(instance: Instance, *, source: ParameterSource | None = No
     for side in ARMS:
         builder.Connect(hand_motion.get_pose_output_port(side), telemetry.GetInputPort(f"X_WD_{side}"))
         builder.Connect(compliant[side], telemetry.GetInputPort(f"X_WC_{side}"))
-        builder.Connect(impedance[side].get_virtual_force_output_port(), telemetry.GetInputPort(f"F_virtual_{side}"))
-        builder.Connect(estimators[side].get_F_ext_output_port(), telemetry.GetInputPort(f"F_est_{side}"))
+        builder.Connect(virtual[side], telemetry.GetInputPort(f"F_virtual_{side}"))
+        builder.Connect(estimated[side], telemetry.GetInputPort(f"F_est_{side}"))
     builder.Connect(finger_q.get_output_port(), telemetry.GetInputPort("gripper_state"))
     logger = LogVectorOutput(telemetry.get_output_port(), builder, publish_period=telemetry_period)
     logger.set_name("telemetry_log")
@@ -338,13 +361,17 @@ def build_g1_pipeline(instance: Instance, *, source: ParameterSource | None = No
 
     diagram = builder.Build()
     diagram.set_name("g1_tabletop")
-    return G1Pipeline(diagram=diagram, station=st, logger=logger, telemetry_columns=tuple(telemetry.columns()))
+    return G1Pipeline(diagram=diagram, station=st, logger=logger, telemetry_columns=tuple(telemetry.columns()),
+                      control=arm_control)
 
 
 def initialize_context(pipeline: G1Pipeline, root_context) -> None:
     """Seeds differential IK's integrator with the initial posture: the one initial
     condition Drake keeps only in a context (DifferentialInverseKinematicsController has
     no default for it; a fresh context holds NaN there). Everything else (robot posture,
-    object poses, controller states) is already the systems' defaults."""
+    object poses, controller states) is already the systems' defaults. Torque mode has no
+    differential IK and nothing to seed."""
+    if pipeline.control == "torque":
+        return
     ik = pipeline.diagram.GetSubsystemByName("diff_ik")
     ik.set_initial_position(ik.GetMyMutableContextFromRoot(root_context), pipeline.station.control.q0)

@@ -193,9 +193,10 @@ def _attempt(what: str, fn, *args) -> None:
 
 def run_instance(instance: Instance, *, record_dir: Path | None = None, duration: float | None = None,
                  control_parameters=None, source=None, name: str = "",
-                 cfg: G1StationConfig | None = None) -> RunResult:
+                 cfg: G1StationConfig | None = None, control: str = "position") -> RunResult:
     """Simulates `instance`; the summary is also written to record_dir. `cfg` replaces the
-    station configuration (models/g1/g1_station.yaml), e.g. for benchmark variants.
+    station configuration (models/g1/g1_station.yaml), e.g. for benchmark variants;
+    `control` is the arm control mode (build_g1_pipeline).
 
     A failure during the simulation ends the run with `"status": "failed"` (returned). An
     interrupt (KeyboardInterrupt: Ctrl-C, or SIGTERM through app.py) during the build or the
@@ -203,7 +204,8 @@ def run_instance(instance: Instance, *, record_dir: Path | None = None, duration
     (summary `"status": "interrupted"` or `"failed"`) and is then re-raised, with the
     exception's `partial_results` attribute naming record_dir."""
     duration = float(duration if duration is not None else instance.scenario.duration)
-    summary = {"scenario": name, "seed": instance.seed, "duration": duration, "status": "building",
+    summary = {"scenario": name, "seed": instance.seed, "duration": duration, "control": control,
+               "status": "building",
                # The model error applied to the world (None: the world is the plan's).
                "perturbation": instance.perturbation.summary() if instance.perturbation is not None else None}
     if record_dir is not None:
@@ -217,7 +219,7 @@ def run_instance(instance: Instance, *, record_dir: Path | None = None, duration
     try:
         meshcat = Meshcat() if record_dir is not None else None
         pipeline = build_g1_pipeline(instance, meshcat=meshcat, control_parameters=control_parameters,
-                                     source=source, cfg=cfg)
+                                     source=source, cfg=cfg, control=control)
         simulator = Simulator(pipeline.diagram)
         context = simulator.get_mutable_context()
         initialize_context(pipeline, context)
@@ -302,7 +304,8 @@ def run(spec: G1RunSpec, *, record_dir: Path | None = None, cfg: G1StationConfig
 
     scenario = spec.check()
     return run_instance(sample_instance(scenario, spec.seed), record_dir=record_dir,
-                        source=spec.parameter_source(scenario), name=resolve(spec.scenario).name, cfg=cfg)
+                        source=spec.parameter_source(scenario), name=resolve(spec.scenario).name, cfg=cfg,
+                        control=spec.control)
 
 
 def ground_truth(instance, station) -> dict:

@@ -15,6 +15,8 @@ from common.options import check_duration, check_seed
 from diagrams.spec_form import ReportForm
 
 ROBOT = "g1"
+# The arm control modes (--control); the first is the default.
+CONTROL_MODES = ("position", "torque")
 
 
 def parse_pins(gains: list[str] | tuple[str, ...] | None, angles: list[str] | tuple[str, ...] | None, base):
@@ -79,6 +81,9 @@ class G1RunSpec(ReportForm):
     perturb: tuple[str, ...] = ()
     # Simulated seconds (None: the scenario's).
     duration: float | None = None
+    # Arm control: "position" (impedance → differential IK → joint PD, the paper's) or
+    # "torque" (torque-level Cartesian impedance, diagrams/g1/torque_control.py).
+    control: str = "position"
 
     def __post_init__(self):
         for name in ("gains", "gripper_angle", "perturb"):
@@ -98,6 +103,8 @@ class G1RunSpec(ReportForm):
         without reading the scenario."""
         check_seed(self.seed)
         check_duration(self.duration)
+        if self.control not in CONTROL_MODES:
+            raise UserError(f"--control must be one of {', '.join(CONTROL_MODES)}, got {self.control!r}")
         if self.label is not None and not self.label.strip():
             raise UserError("--label must not be empty")
         if self.label is not None and self.pin_label:

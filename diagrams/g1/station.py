@@ -11,6 +11,7 @@ examples/hardware_sim and the manipulation course's MakeHardwareStation.
     name: g1_station
     input_ports:
     - desired_state
+    - arm_torque
     output_ports:
     - robot_state
     - net_actuation
@@ -23,7 +24,12 @@ examples/hardware_sim and the manipulation course's MakeHardwareStation.
     - perception_label_image
 
 ``desired_state``: [q_d, v_d] of the G1's actuators (actuator order), the plant's PD
-actuators' desired-state input. ``robot_state``: [q, v] of the G1 (its own ordering);
+actuators' desired-state input. ``arm_torque`` exists in torque mode
+(``arm_control="torque"``): the arms' joints then have no PD gains (pure effort input,
+same effort limits) and take these torques ([left arm, right arm], each in
+models/g1/robot.py: arm_joint_names order; gravity compensation included by its
+source), while the waist and the fingers stay PD-controlled on ``desired_state`` (their
+arm entries are ignored). ``robot_state``: [q, v] of the G1 (its own ordering);
 ``net_actuation``: the G1 actuators' net torques. ``body_poses``, ``contact_results``,
 ``query_object``: the plant's and the simulation SceneGraph's. The camera ports exist
 when the station has its camera (``camera=True``): ``head_camera_rgb`` / ``_depth`` is the
@@ -65,6 +71,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex, RigidBody
 from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import Adder, MatrixGain
 from pydrake.systems.sensors import RgbdSensor, RgbdSensorDiscrete
 
 from common.errors import UserError
@@ -73,6 +80,7 @@ from models.g1.config import G1StationConfig
 from models.g1.robot import (
     ControlPlant,
     add_g1,
+    arm_joint_names,
     check_same_ordering,
     instance_position_index,
     make_control_plant,
@@ -123,6 +131,9 @@ class G1Station:
     X_WT_plan: RigidTransform = dataclasses.field(default_factory=RigidTransform)
     # The perturbation's foam obstacle (a body of `plant` welded to the world), or None.
     obstacle: RigidBody | None = None
+    # "position" (arm joints PD-controlled on desired_state) or "torque" (arm joints on
+    # the arm_torque input).
+    arm_control: str = "position"
 
 
 def world_of(instance: Instance, cfg: G1StationConfig) -> tuple[Instance, G1StationConfig]:
@@ -170,12 +181,20 @@ def actuator_order(plant: MultibodyPlant, g1: ModelInstanceIndex) -> list[int]:
             for a in plant.GetJointActuatorIndices(g1)]
 
 
+ARM_CONTROL_MODES = ("position", "torque")
+
+
 def build_g1_station(instance: Instance, *, cfg: G1StationConfig, meshcat=None,
-                     camera: bool = True) -> G1Station:
-    """The station Diagram for one randomized scenario instance (see the module docstring)."""
+                     camera: bool = True, arm_control: str = "position") -> G1Station:
+    """The station Diagram for one randomized scenario instance (see the module docstring).
+    `arm_control` "torque" gives the arms' joints a pure effort input (``arm_torque``)."""
+    if arm_control not in ARM_CONTROL_MODES:
+        raise UserError(f"arm control must be one of {', '.join(ARM_CONTROL_MODES)}, got {arm_control!r}")
+    torque_joints = frozenset(n for side in ARMS for n in arm_joint_names(side)) if arm_control == "torque" \
+        else frozenset()
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(cfg.plant, builder)
-    g1 = add_g1(plant, cfg, actuators=True)
+    g1 = add_g1(plant, cfg, actuators=True, effort_joints=torque_joints)
     control = make_control_plant(cfg, instance.initial_posture)
     X_WH = {f"{side}_hand": control.hand_pose(side) for side in ARMS}
     world_instance, world_cfg = world_of(instance, cfg)
@@ -190,11 +209,16 @@ def build_g1_station(instance: Instance, *, cfg: G1StationConfig, meshcat=None,
 
     # The robot's low-level driver: the plant's PD actuators track `desired_state`, with
     # the robot model's gravity torques as feed-forward.
+    actuated = [plant.get_joint_actuator(a).joint().name() for a in plant.GetJointActuatorIndices(g1)]
     gravity = builder.AddNamedSystem("gravity_compensation", GravityCompensation(
         control_plant=control.plant, actuator_order=actuator_order(plant, g1),
-        period=cfg.control.diff_ik_period))
+        period=cfg.control.diff_ik_period, exclude=[n in torque_joints for n in actuated]))
     builder.Connect(plant.get_state_output_port(g1), gravity.GetInputPort("robot_state"))
-    builder.Connect(gravity.GetOutputPort("actuation"), plant.get_actuation_input_port(g1))
+    if arm_control == "torque":
+        add_arm_torque_input(builder, gravity.GetOutputPort("actuation"), plant.get_actuation_input_port(g1),
+                             actuated)
+    else:
+        builder.Connect(gravity.GetOutputPort("actuation"), plant.get_actuation_input_port(g1))
 
     builder.ExportInput(plant.get_desired_state_input_port(g1), "desired_state")
     builder.ExportOutput(plant.get_state_output_port(g1), "robot_state")
@@ -218,7 +242,23 @@ def build_g1_station(instance: Instance, *, cfg: G1StationConfig, meshcat=None,
     diagram.set_name("g1_station")
     return G1Station(diagram=diagram, plant=plant, g1=g1, control=control, objects=objects,
                      X_WO=X_WO, X_WH=X_WH, X_WO_plan=plan_object_poses(instance, cfg, X_WH),
-                     X_WT_plan=RigidTransform(cfg.table_xyz), obstacle=obstacle)
+                     X_WT_plan=RigidTransform(cfg.table_xyz), obstacle=obstacle, arm_control=arm_control)
+
+
+def add_arm_torque_input(builder, gravity_port, actuation_port, actuated: list[str]) -> None:
+    """Torque mode: the exported input ``arm_torque`` ([left arm, right arm] joints, each
+    in arm_joint_names order) scattered into actuator order (a MatrixGain) and added to
+    the gravity feed-forward of the other joints (an Adder) at the plant's actuation input."""
+    names = [n for side in ARMS for n in arm_joint_names(side)]
+    scatter = np.zeros((len(actuated), len(names)))
+    for j, name in enumerate(names):
+        scatter[actuated.index(name), j] = 1.0
+    gain = builder.AddNamedSystem("arm_torque_to_actuators", MatrixGain(scatter))
+    total = builder.AddNamedSystem("actuation_sum", Adder(2, len(actuated)))
+    builder.Connect(gain.get_output_port(), total.get_input_port(0))
+    builder.Connect(gravity_port, total.get_input_port(1))
+    builder.Connect(total.get_output_port(), actuation_port)
+    builder.ExportInput(gain.get_input_port(), "arm_torque")
 
 
 def add_render_world(builder, plant, cfg: G1StationConfig, instance: Instance,

@@ -109,6 +109,24 @@ class ImpedanceConfig:
 
 
 @dataclass(kw_only=True)
+class TorqueConfig:
+    """The fixed gains of the torque-level Cartesian impedance (`--control torque`,
+    systems/g1/torque_impedance.py); K, D per axis are the retrieved ones, scaled as
+    `impedance`."""
+
+    # Rotational stiffness of the hand [N m/rad].
+    rotational_stiffness: float = 0.0
+    # Rotational damping of the hand [N m s/rad].
+    rotational_damping: float = 0.0
+    # Null-space posture stiffness per arm joint [N m/rad].
+    posture_stiffness: float = 0.0
+    # Null-space posture damping per arm joint [N m s/rad].
+    posture_damping: float = 0.0
+    # Damping of the task-space inverse near singular poses.
+    singular_damping: float = 0.0
+
+
+@dataclass(kw_only=True)
 class PerceptionConfig:
     """Perception -> retrieval."""
 
@@ -140,6 +158,8 @@ class G1StationConfig:
     control: ControlConfig = field(default_factory=ControlConfig)
     # Cartesian impedance and force estimation.
     impedance: ImpedanceConfig = field(default_factory=ImpedanceConfig)
+    # Torque-level Cartesian impedance (--control torque).
+    torque: TorqueConfig = field(default_factory=TorqueConfig)
     # Perception -> retrieval.
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     # The head RGB-D camera (Drake's config; see diagrams/g1/station.py for how it is applied).
@@ -208,6 +228,12 @@ def check_values(cfg: G1StationConfig, *, file: str) -> None:
     num(im.k_si_per_unit, "impedance.k_si_per_unit", lo=0.0, hi=1e4, lo_open=True)
     num(im.d_si_per_unit, "impedance.d_si_per_unit", lo=0.0, hi=1e4, lo_open=True)
     num(im.observer_gain, "impedance.observer_gain", lo=0.0, hi=1e4, lo_open=True, unit="1/s")
+    tq = cfg.torque
+    num(tq.rotational_stiffness, "torque.rotational_stiffness", lo=0.0, hi=1e3, lo_open=True, unit="N m/rad")
+    num(tq.rotational_damping, "torque.rotational_damping", lo=0.0, hi=1e2, unit="N m s/rad")
+    num(tq.posture_stiffness, "torque.posture_stiffness", lo=0.0, hi=1e3, unit="N m/rad")
+    num(tq.posture_damping, "torque.posture_damping", lo=0.0, hi=1e2, unit="N m s/rad")
+    num(tq.singular_damping, "torque.singular_damping", lo=0.0, hi=1.0)
     num(cfg.perception.min_label_confidence, "perception.min_label_confidence", lo=0.0, hi=1.0)
     cam = cfg.camera
     integer(cam.width, file=file, field="camera.width", lo=8, hi=8192)

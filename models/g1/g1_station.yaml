@@ -84,6 +84,18 @@ impedance:
   d_si_per_unit: 20.0           # N s/m per paper unit
   observer_gain: 50.0           # 1/s: the estimate lags with time constant 20 ms
 
+# Torque-level Cartesian impedance (--control torque, systems/g1/torque_impedance.py): the
+# arms' joints take pure effort (no PD gains; effort limits kept), τ = g(q) + Jᵀ W + damping
+# + null-space posture. K, D per axis are the retrieved ones, scaled as `impedance` above
+# (the same N/m); these are the fixed gains. Rotation: the hand's rotational inertia is
+# ~6e-4 kg m², so K_R = 10 N m/rad is ~130 rad/s, below the 10 ms step's limit of 200.
+torque:
+  rotational_stiffness: 10.0    # N m/rad
+  rotational_damping: 0.3       # N m s/rad
+  posture_stiffness: 5.0        # N m/rad, per arm joint, null space only
+  posture_damping: 0.5          # N m s/rad
+  singular_damping: 1.0e-3      # λ² added to J M⁻¹ Jᵀ
+
 # Perception -> retrieval: a label whose confidence (product of the yes/no answer
 # probabilities along the question path) is below this gives retrieval's safe fallback.
 perception:

@@ -50,9 +50,11 @@ def _effort_limits() -> dict[str, float]:
 
 
 
-def add_g1(plant: MultibodyPlant, cfg: G1StationConfig, *, actuators: bool) -> ModelInstanceIndex:
-    """Adds the G1 (pelvis welded at standing height) and, if `actuators`, one PD-controlled
-    actuator per joint, in joint order. Returns the model instance."""
+def add_g1(plant: MultibodyPlant, cfg: G1StationConfig, *, actuators: bool,
+           effort_joints: frozenset[str] = frozenset()) -> ModelInstanceIndex:
+    """Adds the G1 (pelvis welded at standing height) and, if `actuators`, one actuator per
+    joint, in joint order: PD-controlled, except the joints named in `effort_joints` (pure
+    effort input, same effort limits). Returns the model instance."""
     if not URDF.exists():
         raise UserError(f"{URDF.relative_to(REPO)} is missing: run `make setup` (models/g1/build_g1.py)")
     g1 = Parser(plant).AddModels(str(URDF))[0]
@@ -68,7 +70,8 @@ def add_g1(plant: MultibodyPlant, cfg: G1StationConfig, *, actuators: bool) -> M
             if gains is None:
                 raise UserError(f"models/g1/g1_station.yaml: pd_gains: no entry matches joint {joint.name()}")
             actuator = plant.AddJointActuator(f"{joint.name()}_actuator", joint, efforts[joint.name()])
-            actuator.set_controller_gains(PdControllerGains(p=gains.kp, d=gains.kd))
+            if joint.name() not in effort_joints:
+                actuator.set_controller_gains(PdControllerGains(p=gains.kp, d=gains.kd))
     return g1
 
 

@@ -20,14 +20,16 @@ class GravityCompensation(LeafSystem):
 
     ``robot_state`` is [q, v] of the robot (the control plant's ordering); ``actuation``
     is ordered as the simulation plant's actuators (``actuator_order[k]`` is the robot
-    position index driven by actuator k).
+    position index driven by actuator k). Actuators whose entry of ``exclude`` is True get
+    zero (joints whose own controller compensates gravity, e.g. torque-mode arms).
     """
 
-    def __init__(self, *, control_plant, actuator_order, period: float):
+    def __init__(self, *, control_plant, actuator_order, period: float, exclude=None):
         super().__init__()
         self._plant = control_plant
         self._context = control_plant.CreateDefaultContext()  # scratch, never state
         self._order = np.asarray(actuator_order, dtype=int)
+        self._keep = np.ones(len(self._order)) if exclude is None else 1.0 - np.asarray(exclude, dtype=float)
         n = control_plant.num_positions()
         self._state_port = self.DeclareVectorInputPort("robot_state", 2 * n)
         state = self.DeclareDiscreteState(len(self._order))
@@ -37,7 +39,7 @@ class GravityCompensation(LeafSystem):
 
     def torques(self, q: np.ndarray) -> np.ndarray:
         self._plant.SetPositions(self._context, q)
-        return -self._plant.CalcGravityGeneralizedForces(self._context)[self._order]
+        return -self._plant.CalcGravityGeneralizedForces(self._context)[self._order] * self._keep
 
     def _update(self, context, discrete_state):
         n = self._plant.num_positions()

@@ -48,8 +48,12 @@ class HandMotionSource(LeafSystem):
         - X_WD_left
         - X_WD_right
         - gripper_command
+        - V_WD_left
+        - V_WD_right
 
     ``X_WD_{side}`` is the desired pose of the hand point H in world (RigidTransform);
+    ``V_WD_{side}`` its spatial velocity [ω; v] in world (6-vector; zero before the first
+    and after the last waypoint);
     ``gripper_command`` is [left, right] closing fractions in [0, 1].
     """
 
@@ -74,11 +78,26 @@ class HandMotionSource(LeafSystem):
         }
         self._gripper_port = self.DeclareVectorOutputPort(
             "gripper_command", 2, self._calc_gripper, prerequisites_of_calc={self.time_ticket()})
+        self._velocity_ports = {
+            side: self.DeclareVectorOutputPort(
+                f"V_WD_{side}", 6,
+                lambda context, output, side=side: output.SetFromVector(
+                    self.desired_velocity(side, context.get_time())),
+                prerequisites_of_calc={self.time_ticket()},
+            )
+            for side in ARMS
+        }
 
     def desired_pose(self, side: str, t: float) -> RigidTransform:
         traj = self._trajectories[side]
         t = float(np.clip(t, traj.start_time(), traj.end_time()))
         return traj.GetPose(t)
+
+    def desired_velocity(self, side: str, t: float) -> np.ndarray:
+        traj = self._trajectories[side]
+        if not traj.start_time() <= t < traj.end_time():
+            return np.zeros(6)
+        return np.asarray(traj.GetVelocity(t)).reshape(6)
 
     def _calc_gripper(self, context, output: BasicVector):
         t = context.get_time()
@@ -88,6 +107,9 @@ class HandMotionSource(LeafSystem):
 
     def get_pose_output_port(self, side: str):
         return self._pose_ports[side]
+
+    def get_velocity_output_port(self, side: str):
+        return self._velocity_ports[side]
 
     def get_gripper_output_port(self):
         return self._gripper_port
