@@ -215,8 +215,8 @@ def build_g1_station(instance: Instance, *, cfg: G1StationConfig, meshcat=None,
         period=cfg.control.diff_ik_period, exclude=[n in torque_joints for n in actuated]))
     builder.Connect(plant.get_state_output_port(g1), gravity.GetInputPort("robot_state"))
     if arm_control == "torque":
-        add_arm_torque_input(builder, gravity.GetOutputPort("actuation"), plant.get_actuation_input_port(g1),
-                             actuated)
+        builder.ExportInput(add_arm_torque_input(builder, gravity.GetOutputPort("actuation"),
+                                                 plant.get_actuation_input_port(g1), actuated), "arm_torque")
     else:
         builder.Connect(gravity.GetOutputPort("actuation"), plant.get_actuation_input_port(g1))
 
@@ -245,10 +245,11 @@ def build_g1_station(instance: Instance, *, cfg: G1StationConfig, meshcat=None,
                      X_WT_plan=RigidTransform(cfg.table_xyz), obstacle=obstacle, arm_control=arm_control)
 
 
-def add_arm_torque_input(builder, gravity_port, actuation_port, actuated: list[str]) -> None:
-    """Torque mode: the exported input ``arm_torque`` ([left arm, right arm] joints, each
-    in arm_joint_names order) scattered into actuator order (a MatrixGain) and added to
-    the gravity feed-forward of the other joints (an Adder) at the plant's actuation input."""
+def add_arm_torque_input(builder, gravity_port, actuation_port, actuated: list[str]):
+    """Torque mode: arm torques ([left arm, right arm] joints, each in arm_joint_names
+    order) scattered into actuator order (a MatrixGain) and added to the gravity
+    feed-forward of the other joints (an Adder) at the plant's actuation input. Returns
+    the arm torques' input port (the station exports it as ``arm_torque``)."""
     names = [n for side in ARMS for n in arm_joint_names(side)]
     scatter = np.zeros((len(actuated), len(names)))
     for j, name in enumerate(names):
@@ -258,7 +259,7 @@ def add_arm_torque_input(builder, gravity_port, actuation_port, actuated: list[s
     builder.Connect(gain.get_output_port(), total.get_input_port(0))
     builder.Connect(gravity_port, total.get_input_port(1))
     builder.Connect(total.get_output_port(), actuation_port)
-    builder.ExportInput(gain.get_input_port(), "arm_torque")
+    return gain.get_input_port()
 
 
 def add_render_world(builder, plant, cfg: G1StationConfig, instance: Instance,
