@@ -178,4 +178,5 @@ def test_effective_stiffness_matches_the_retrieved_k_per_axis(cfg, K):
         force[axis] = F
         pushed, _ = arm_under_push(cfg, (K, K, K), force)
         k_eff = F / (pushed[axis] - rest[axis])
-        assert abs(k_eff - K_si) / K_si < 0.2, f"axis {'xyz'[axis]}: {k_eff:.0f} N/m vs K {K_si:.0f} N/m"
+        # (the goal was 20 %; the static balance gives K exactly, measured within 2 %)
+        assert abs(k_eff - K_si) / K_si < 0.05, f"axis {'xyz'[axis]}: {k_eff:.0f} N/m vs K {K_si:.0f} N/m"
