@@ -114,11 +114,11 @@ def test_torques_are_clamped_to_the_effort_limits_and_counted(control, cfg):
     assert system.GetOutputPort("saturations").Eval(context)[0] == 3
 
 
-def arm_under_push(cfg, K, force, duration=1.5):
-    """The right hand's position [m] after `duration` with `force` [N, world] on its hand
-    point, both arms torque-controlled toward their initial hand poses with stiffness K
-    (paper scale) and the other joints PD-held (the G1 alone, no scene), and the desired
-    position."""
+def pushed_arm_diagram(cfg):
+    """Both arms torque-controlled toward their initial hand poses, the other joints
+    PD-held (the G1 alone, no scene); inputs "gains" (ControlParameters) and "push" (the
+    plant's applied spatial forces). Returns (diagram, plant, right hand frame, the right
+    hand's desired position)."""
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(cfg.plant, builder)
     torque_joints = frozenset(n for side in ARMS for n in arm_joint_names(side))
@@ -135,48 +135,63 @@ def arm_under_push(cfg, K, force, duration=1.5):
     desired = builder.AddSystem(ConstantVectorSource(np.concatenate([control.q0[order], np.zeros(len(order))])))
     builder.Connect(desired.get_output_port(), plant.get_desired_state_input_port(g1))
     mux = builder.AddSystem(Multiplexer([7, 7]))
-    gains = builder.AddSystem(ConstantValueSource(Value(params(K, (2.0, 2.0, 2.0)))))
+    gain_ports = []
     for i, side in enumerate(ARMS):
         hand = control.plant.GetFrameByName(f"{side}_hand", control.g1)
         tq = builder.AddSystem(TorqueImpedance(
             plant=control.plant, arm=side, hand_frame=hand, joint_names=arm_joint_names(side), posture=control.q0,
             period=cfg.plant.time_step, gains=torque_gains(cfg), k_scale=cfg.impedance.k_si_per_unit,
-            d_scale=cfg.impedance.d_si_per_unit))
+            d_scale=cfg.impedance.d_si_per_unit, monitor_period=0.5))
         builder.Connect(plant.get_state_output_port(g1), tq.GetInputPort("robot_state"))
-        builder.Connect(gains.get_output_port(), tq.GetInputPort("control_parameters"))
+        gain_ports.append(tq.GetInputPort("control_parameters"))
         X = builder.AddSystem(ConstantValueSource(Value(control.hand_pose(side))))
         builder.Connect(X.get_output_port(), tq.GetInputPort("X_WD"))
         V = builder.AddSystem(ConstantVectorSource(np.zeros(6)))
         builder.Connect(V.get_output_port(), tq.GetInputPort("V_WD"))
         builder.Connect(tq.GetOutputPort("arm_torque"), mux.get_input_port(i))
+    builder.ExportInput(gain_ports[0], "gains")
+    builder.ConnectInput("gains", gain_ports[1])
     arm_torque = add_arm_torque_input(builder, gravity.GetOutputPort("actuation"),
                                       plant.get_actuation_input_port(g1), actuated)
     builder.Connect(mux.get_output_port(), arm_torque)
+    builder.ExportInput(plant.get_applied_spatial_force_input_port(), "push")
     hand = plant.GetFrameByName(f"{ARM}_hand", g1)
+    return builder.Build(), plant, hand, control.hand_pose(ARM).translation()
+
+
+@pytest.fixture(scope="module")
+def pushed_arm(cfg):
+    return pushed_arm_diagram(cfg)
+
+
+def settle_under_push(pushed_arm, K, force, duration=1.5):
+    """The right hand's position [m] after `duration` with `force` [N, world] on its hand
+    point and stiffness K (paper scale, both arms)."""
+    diagram, plant, hand, _ = pushed_arm
     push = ExternallyAppliedSpatialForce()
     push.body_index = hand.body().index()
     push.p_BoBq_B = hand.GetFixedPoseInBodyFrame().translation()
     push.F_Bq_W = SpatialForce(np.zeros(3), np.asarray(force, dtype=float))
-    source = builder.AddSystem(ConstantValueSource(Value([push])))
-    builder.Connect(source.get_output_port(), plant.get_applied_spatial_force_input_port())
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
+    context = diagram.CreateDefaultContext()
+    diagram.GetInputPort("gains").FixValue(context, params(K, (2.0, 2.0, 2.0)))
+    diagram.GetInputPort("push").FixValue(context, Value([push]))
+    simulator = Simulator(diagram, context)
     simulator.AdvanceTo(duration)
-    ctx = plant.GetMyContextFromRoot(simulator.get_context())
-    return hand.CalcPoseInWorld(ctx).translation(), control.hand_pose(ARM).translation()
+    return hand.CalcPoseInWorld(plant.GetMyContextFromRoot(context)).translation()
 
 
 # The databases' K range (paper scale): 1.5 (follow surface) to 6 (dual placement, left).
 @pytest.mark.parametrize("K", [1.5, 6.0])
-def test_effective_stiffness_matches_the_retrieved_k_per_axis(cfg, K):
+def test_effective_stiffness_matches_the_retrieved_k_per_axis(cfg, pushed_arm, K):
     F = 5.0
     K_si = cfg.impedance.k_si_per_unit * K
-    rest, x_d = arm_under_push(cfg, (K, K, K), (0.0, 0.0, 0.0))
+    x_d = pushed_arm[3]
+    rest = settle_under_push(pushed_arm, (K, K, K), (0.0, 0.0, 0.0))
     assert np.linalg.norm(rest - x_d) < 1e-3  # gravity compensated: the hand stays put
     for axis in range(3):
         force = np.zeros(3)
         force[axis] = F
-        pushed, _ = arm_under_push(cfg, (K, K, K), force)
+        pushed = settle_under_push(pushed_arm, (K, K, K), force)
         k_eff = F / (pushed[axis] - rest[axis])
         # (the goal was 20 %; the static balance gives K exactly, measured within 2 %)
         assert abs(k_eff - K_si) / K_si < 0.05, f"axis {'xyz'[axis]}: {k_eff:.0f} N/m vs K {K_si:.0f} N/m"

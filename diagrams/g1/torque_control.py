@@ -42,7 +42,7 @@ def add_torque_arms(builder, *, station, st: G1Station, cfg: G1StationConfig, pa
         tq = builder.AddSystem(TorqueImpedance(
             plant=plant, arm=side, hand_frame=hand, joint_names=arm_joint_names(side), posture=control.q0,
             period=st.plant.time_step(), gains=torque_gains(cfg), k_scale=ic.k_si_per_unit,
-            d_scale=ic.d_si_per_unit))
+            d_scale=ic.d_si_per_unit, monitor_period=2 * cfg.control.diff_ik_period))
         builder.Connect(station.GetOutputPort("robot_state"), tq.GetInputPort("robot_state"))
         builder.Connect(params_port, tq.GetInputPort("control_parameters"))
         builder.Connect(hand_motion.get_pose_output_port(side), tq.GetInputPort("X_WD"))

@@ -41,12 +41,15 @@ step and q_0 the initial posture. Design decisions, documented once:
   J̄ᵀ N = 0, so it adds no hand force.
 * **Gravity** is the robot model's (no held objects; like the position path's
   feed-forward). Coriolis and centrifugal terms are left out (hand speeds ≤ 0.4 m/s).
-* **Effort limits.** τ is clamped to the actuators' effort limits (the URDF's); each step
-  at which a joint is clamped is counted (output ``saturations``) and the first one is
-  logged as a warning.
+* **Effort limits.** τ is clamped to the actuators' effort limits (the URDF's). A
+  periodic event (``monitor_period``, 25 Hz in the pipeline) samples the law and counts the
+  samples at which a joint is clamped (output ``saturations``); the first is logged as a
+  warning. It is a sample, not every plant step: the event sees the state the plant's
+  next step starts from at the event's own time, so it is a second evaluation of the law,
+  and at every step it would double the controller's cost.
 * **Rate.** The torque is an output computed from the robot state input (direct
   feedthrough, cached per context), so the plant's step uses the state at its own start
-  without a sampling delay; a periodic event at the plant's step only counts saturations.
+  without a sampling delay.
   The Jacobian, mass matrix and gravity come from the robot model given to the
   constructor, in a scratch context owned by this system (never state).
 """
@@ -140,13 +143,14 @@ class TorqueImpedance(LeafSystem):
     Outputs: ``arm_torque`` (the arm's joint torques, in `joint_names` order, clamped to
     the effort limits; direct feedthrough), ``virtual_force`` (3-vector, N:
     K (p − p_d) + D (ṗ − v_d), the hand force the spring-damper balances: the same sign
-    and meaning as CartesianImpedance's proxy), ``saturations`` (1-vector: plant steps at
-    which a joint was clamped, counted by a periodic event at `period`).
+    and meaning as CartesianImpedance's proxy), ``saturations`` (1-vector: samples, every
+    `monitor_period`, at which a joint was clamped).
     """
 
     def __init__(self, *, plant, arm: str, hand_frame, joint_names, posture, period: float,
                  gains: TorqueGains = TorqueGains(), k_scale: float = K_SI_PER_PAPER_UNIT,
-                 d_scale: float = D_SI_PER_PAPER_UNIT, effort_limits=None, name: str | None = None):
+                 d_scale: float = D_SI_PER_PAPER_UNIT, effort_limits=None, monitor_period: float | None = None,
+                 name: str | None = None):
         """
         Args:
             plant: the robot-only control plant (models/g1/robot.py: ControlPlant.plant).
@@ -154,10 +158,11 @@ class TorqueImpedance(LeafSystem):
             hand_frame: the hand point's frame in `plant`.
             joint_names: the arm's joints, the order of ``arm_torque``.
             posture: the robot's posture the null space holds (plant positions, all joints).
-            period: the plant's step h [s] (implicit damping, saturation counting).
+            period: the plant's step h [s] (the implicit damping).
             gains: rotational and null-space gains.
             k_scale, d_scale: the paper → SI scales (the position path's, `paper_to_si`).
             effort_limits: per joint [N m] (default: the plant's actuators' limits).
+            monitor_period: sampling period of the saturation count [s] (default: `period`).
             name: system name (default "torque_impedance_<arm>").
         """
         super().__init__()
@@ -194,7 +199,8 @@ class TorqueImpedance(LeafSystem):
         self.DeclareVectorOutputPort("arm_torque", BasicVector(k), self._calc_tau)
         self.DeclareVectorOutputPort("virtual_force", BasicVector(3), self._calc_virtual_force)
         self._count = self.DeclareDiscreteState(1)
-        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._count_saturations)
+        monitor_period = self._h if monitor_period is None else float(monitor_period)
+        self.DeclarePeriodicDiscreteUpdateEvent(monitor_period, 0.0, self._count_saturations)
         self.DeclareStateOutputPort("saturations", self._count)
 
     @property
