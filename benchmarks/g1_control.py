@@ -13,12 +13,15 @@ and five conditions the controller does not know about (scenarios/g1 `perturbati
              (k = 1, 3) than the plan assumes (`higher`, `lower`: one sign only)
   shifted    the task objects 3 cm away from where the plan reaches (seeded direction)
   obstacle   an unexpected compliant foam block in the hand's path
-Seeds: the scenario's seed + 0 .. N-1 (randomized placement, arm pose, camera, light).
+Seeds: the scenario's seed + OFFSET + 0 .. N-1 (randomized placement, arm pose, camera,
+light). The default OFFSET, EVAL_SEED_OFFSET = 1000, is the reserved evaluation range,
+disjoint from the seeds `app.py calibrate` tunes on and the controller is developed on
+(the scenario's seed + 0 .. 4: `--seed-offset 0`).
 All runs go through `app.py eval`'s runner (process pool or Ray); the eval report is
 kept in --out (resumable with --resume).
 
-    python benchmarks/g1_control.py [--seeds 5] [--workers 2] [--ray local] [--conditions nominal,higher]
-        [--out out/bench/g1_control.json] [--resume]
+    python benchmarks/g1_control.py [--seeds 5] [--seed-offset 1000] [--settings retrieved,stiff,soft]
+        [--workers 2] [--ray local] [--conditions nominal,higher] [--out out/bench/g1_control.json] [--resume]
 """
 from __future__ import annotations
 
@@ -59,6 +62,9 @@ CONDITIONS = {
 }
 DEFAULT_CONDITIONS = "nominal,height,shifted,obstacle"
 SETTINGS = ("retrieved", "stiff", "soft")
+# The evaluation seeds start here (scenario seed + EVAL_SEED_OFFSET + k); calibration and
+# development use the scenario's seed + 0 .. 4.
+EVAL_SEED_OFFSET = 1000
 
 
 def fixed(K: float, D: float, arms: list[str]) -> list[str]:
@@ -82,6 +88,10 @@ def failure(row: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5, help="seeds per cell (default %(default)s)")
+    ap.add_argument("--seed-offset", type=int, default=EVAL_SEED_OFFSET,
+                    help="seeds are the scenario's seed + this + 0..N-1 (default %(default)s, the evaluation "
+                         "range; 0 gives the calibration seeds)")
+    ap.add_argument("--settings", default=",".join(SETTINGS), help="comma-separated subset of " + ", ".join(SETTINGS))
     ap.add_argument("--stiff", default="10,3", help="K,D of the stiff fixed setting (default %(default)s)")
     ap.add_argument("--soft", default="1,0.5", help="K,D of the soft fixed setting (default %(default)s)")
     ap.add_argument("--conditions", default=DEFAULT_CONDITIONS,
@@ -99,6 +109,9 @@ def main(argv=None) -> int:
     unknown = [c for c in conditions if c not in CONDITIONS]
     if unknown:
         raise SystemExit(f"--conditions: unknown {', '.join(unknown)}; known: {', '.join(CONDITIONS)}")
+    settings = [x for x in args.settings.split(",") if x]
+    if any(x not in SETTINGS for x in settings):
+        raise SystemExit(f"--settings: known: {', '.join(SETTINGS)}")
     names = list(dict.fromkeys(n for _, n, *_ in ROWS))
     if args.scenarios:
         names = [n for n in names if n in args.scenarios.split(",")]
@@ -109,15 +122,15 @@ def main(argv=None) -> int:
         for name in names:
             scenario = load_scenario(name)
             arms = active_arms(scenario)
-            for setting in SETTINGS:
+            for setting in settings:
                 gains = {"retrieved": None, "stiff": fixed(*stiff, arms), "soft": fixed(*soft, arms)}[setting]
                 for k in range(args.seeds):
-                    spec = G1RunSpec(scenario=name, seed=scenario.seed + k, pin_label=True, gains=gains,
+                    spec = G1RunSpec(scenario=name, seed=scenario.seed + args.seed_offset + k, pin_label=True, gains=gains,
                                      perturb=CONDITIONS[condition](k)).as_dict()
                     specs.append(spec)
                     cell.setdefault((name, setting, condition), []).append(spec_key(spec))
-    print(f"{len(specs)} runs: {len(names)} scenes x {len(SETTINGS)} settings x {len(conditions)} conditions x "
-          f"{args.seeds} seeds; stiff K={stiff[0]:g} D={stiff[1]:g}, soft K={soft[0]:g} D={soft[1]:g}", flush=True)
+    print(f"{len(specs)} runs: {len(names)} scenes x {len(settings)} settings x {len(conditions)} conditions x "
+          f"{args.seeds} seeds (scenario seed + {args.seed_offset} + 0..{args.seeds - 1}); stiff K={stiff[0]:g} D={stiff[1]:g}, soft K={soft[0]:g} D={soft[1]:g}", flush=True)
     if args.tables_only:
         report = load_report(args.out)
         if not report:
@@ -133,7 +146,7 @@ def main(argv=None) -> int:
         print(f"note: {missing} of {len(specs)} runs are not in {args.out} (cells show the runs present)")
 
     def rows_of(name, setting, condition):
-        return [runs[k] for k in cell[(name, setting, condition)] if k in runs]
+        return [runs[k] for k in cell.get((name, setting, condition), []) if k in runs]
 
     def ok(rs):
         return f"{sum(bool(r.get('success')) for r in rs)}/{len(rs)}"
@@ -187,6 +200,9 @@ def main(argv=None) -> int:
                         f"{arm_med(rs, arm, 'max_virtual_force'):.1f}")
                 if condition == "obstacle":
                     text += f" (on the obstacle {med(r.get('object_peak_forces', {}).get(OBSTACLE) for r in rs):.1f})"
+                n_reflex = sum(bool(r.get("reflex")) for r in rs)
+                if n_reflex:
+                    text += f" reflex {n_reflex}/{len(rs)}"
                 cells.append(text)
             print(f"| {name.removeprefix('g1/')} | {condition} | " + " | ".join(cells) + " |")
     print("\n| condition | " + " | ".join(SETTINGS) + " |")
@@ -196,6 +212,12 @@ def main(argv=None) -> int:
                                                for s in SETTINGS) + " |")
     print("| all | " + " | ".join(f"{sum(totals[(s, c)][0] for c in conditions)}/"
                                  f"{sum(totals[(s, c)][1] for c in conditions)}" for s in SETTINGS) + " |")
+    print("\n| condition | " + " | ".join(f"{s}: median real-time factor" for s in SETTINGS) + " |")
+    print("|---|" + "---|" * len(SETTINGS))
+    for condition in conditions:
+        print(f"| {condition} | " + " | ".join(
+            f"{med(r.get('real_time_factor') for n in names for r in rows_of(n, s, condition)):.2f}"
+            for s in SETTINGS) + " |")
     failures = [(r["scenario"], r["seed"], failure(r)) for r in report["runs"] if r.get("runner_error")]
     for name, seed, why in failures:
         print(f"note: {name} seed {seed} raised: {why}")

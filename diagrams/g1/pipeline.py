@@ -5,7 +5,8 @@ and everything that decides around it.
                                 (or a pinned label ─► RagSelector, or constant parameters)
                               ─► control_parameters (K, D per arm, gripper angle)
     station.robot_state, net_actuation ─► ExternalForceEstimator_{side} ─► F_ext
-    HandMotionSource ─► X_WD ─► CartesianImpedance_{side} (K, D from control_parameters, 50 Hz)
+    HandMotionSource ─► X_WD ─► ContactReflex (holds an arm on unplanned contact; + gripper)
+                     ─► CartesianImpedance_{side} (K, D from control_parameters, 50 Hz)
                      ─► X_WC ─► DifferentialInverseKinematicsController (both hands)
                      ─► JointTargets (+ gripper command, + gripper angle) ─► station.desired_state
     station (body poses, contact results, robot state) ─► Telemetry ─► VectorLogSink
@@ -62,6 +63,7 @@ from models.g1.scene import resolve_frame_pose
 from scenarios.g1.perturbation import OBSTACLE_NAME
 from scenarios.g1.schema import Instance
 from systems.g1.contact_peaks import ContactPeaks
+from systems.g1.contact_reflex import ContactReflex, planned_contact_start
 from systems.g1.finger_angles import FingerAngles
 from systems.g1.force_estimator import ExternalForceEstimator
 from systems.g1.hand_motion import ArmPlan, HandMotionSource
@@ -182,6 +184,15 @@ def make_diff_ik(control: ControlPlant, cfg: G1StationConfig):
     return controller, frames, np.flatnonzero(active)
 
 
+def joint_deflection(control: ControlPlant, plant, g1) -> dict[str, tuple[list[int], list[float]]]:
+    """Per arm: its joints' robot position indices (in arm_joint_names order, the force
+    estimator's tau_ext order) and their PD kp from the simulated plant's actuators."""
+    kp = {plant.get_joint_actuator(a).joint().name(): plant.get_joint_actuator(a).get_controller_gains().p
+          for a in plant.GetJointActuatorIndices(g1)}
+    return {side: ([control.plant.GetJointByName(n).position_start() for n in arm_joint_names(side)],
+                   [kp[n] for n in arm_joint_names(side)]) for side in ARMS}
+
+
 def add_parameter_source(builder, source: ParameterSource, cfg: G1StationConfig, image_port,
                          initial_angles: dict[str, float] | None = None):
     """Adds the systems that produce ControlParameters; returns (control_parameters port,
@@ -253,6 +264,16 @@ def build_g1_pipeline(instance: Instance, *, source: ParameterSource | None = No
     # drives the virtual mass-spring-damper between desired and compliant hand pose.
     compliant, impedance, estimators = {}, {}, {}
     ic = cfg.impedance
+    # Contact reflex: before an arm's planned contact, an estimated force above its limit
+    # latches a hold (systems/g1/contact_reflex.py) between the plan and the impedance law.
+    reflex = builder.AddSystem(ContactReflex(
+        contact_start={side: planned_contact_start(
+            plans[side].times, [X.translation()[2] for X in plans[side].poses], plans[side].close_at,
+            grasp_lead=ic.reflex_grasp_lead) for side in ARMS},
+        k_si_per_unit=ic.k_si_per_unit, max_deviation=ic.reflex_max_deviation, min_force=ic.reflex_min_force,
+        retreat=ic.reflex_retreat, period=st.plant.time_step() or cfg.control.diff_ik_period))
+    builder.Connect(params_port, reflex.GetInputPort("control_parameters"))
+    builder.Connect(hand_motion.get_gripper_output_port(), reflex.GetInputPort("gripper_command"))
     for side in ARMS:
         hand = control.plant.GetFrameByName(f"{side}_hand", control.g1)
         velocity_indices = [control.plant.GetJointByName(n).velocity_start() for n in arm_joint_names(side)]
@@ -265,7 +286,10 @@ def build_g1_pipeline(instance: Instance, *, source: ParameterSource | None = No
             arm=side, virtual_mass=ic.virtual_mass, period=ic.period, k_scale=ic.k_si_per_unit,
             d_scale=ic.d_si_per_unit, X_WC_initial=X_WH[f"{side}_hand"], name=f"impedance_{side}"))
         builder.Connect(params_port, imp.get_control_parameters_input_port())
-        builder.Connect(hand_motion.get_pose_output_port(side), imp.get_X_WD_input_port())
+        builder.Connect(hand_motion.get_pose_output_port(side), reflex.GetInputPort(f"X_WD_{side}"))
+        builder.Connect(reflex.GetOutputPort(f"X_WD_{side}"), imp.get_X_WD_input_port())
+        builder.Connect(imp.get_X_WC_output_port(), reflex.GetInputPort(f"X_WC_{side}"))
+        builder.Connect(est.get_F_ext_output_port(), reflex.GetInputPort(f"F_ext_{side}"))
         builder.Connect(est.get_F_ext_output_port(), imp.get_F_ext_input_port())
         compliant[side] = imp.get_X_WC_output_port()
         impedance[side], estimators[side] = imp, est
@@ -287,10 +311,15 @@ def build_g1_pipeline(instance: Instance, *, source: ParameterSource | None = No
         hold_positions=control.q0, active_indices=active_indices, finger_indices=finger_idx,
         actuator_order=actuator_order(st.plant, st.g1), open_angle=cfg.gripper.finger_lower,
         period=cfg.control.diff_ik_period,
-        position_limits=(control.plant.GetPositionLowerLimits(), control.plant.GetPositionUpperLimits())))
+        position_limits=(control.plant.GetPositionLowerLimits(), control.plant.GetPositionUpperLimits()),
+        deflection=joint_deflection(control, st.plant, st.g1) if ic.compensate_deflection else None,
+        deflection_time_constant=ic.deflection_time_constant))
+    if ic.compensate_deflection:
+        for side in ARMS:
+            builder.Connect(estimators[side].get_tau_hand_output_port(), targets.GetInputPort(f"tau_ext_{side}"))
     builder.Connect(ik.GetOutputPort("commanded_position"), targets.GetInputPort("arm_position"))
     builder.Connect(ik.GetOutputPort("commanded_velocity"), targets.GetInputPort("arm_velocity"))
-    builder.Connect(hand_motion.get_gripper_output_port(), targets.GetInputPort("gripper_command"))
+    builder.Connect(reflex.GetOutputPort("gripper_command"), targets.GetInputPort("gripper_command"))
     builder.Connect(params_port, targets.GetInputPort("control_parameters"))
     builder.Connect(targets.GetOutputPort("desired_state"), station.GetInputPort("desired_state"))
 

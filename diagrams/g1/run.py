@@ -174,6 +174,10 @@ def selection_summary(pipeline: G1Pipeline, context) -> dict:
     out = {"control_parameters": dataclasses.asdict(diagram.GetOutputPort("control_parameters").Eval(context))}
     if diagram.HasOutputPort("task_inference"):
         out["task_inference"] = dataclasses.asdict(diagram.GetOutputPort("task_inference").Eval(context))
+    # The contact reflex's first latch ({arm, time, force, F, phase, limit}), or None.
+    if diagram.HasSubsystemNamed("contact_reflex"):
+        reflex = diagram.GetSubsystemByName("contact_reflex")
+        out["reflex"] = reflex.event(reflex.GetMyContextFromRoot(context))
     return out
 
 

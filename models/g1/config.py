@@ -19,7 +19,7 @@ from pydrake.systems.sensors import CameraConfig
 
 from common.errors import UserError
 from common.paths import REPO
-from common.validation import integer, load_station_typed, number, string, vector
+from common.validation import boolean, integer, load_station_typed, number, string, vector
 
 STATION_CONFIG = REPO / "models" / "g1" / "g1_station.yaml"
 
@@ -106,6 +106,19 @@ class ImpedanceConfig:
     d_si_per_unit: float = 0.0
     # Momentum observer gain of the external-force estimator [1/s].
     observer_gain: float = 0.0
+    # Contact reflex (systems/g1/contact_reflex.py): force limit = K_min (SI) times this
+    # deviation from the plan [m], at least reflex_min_force [N]; on a reflex the hand
+    # retreats reflex_retreat [m] along the estimated force; a grasping arm expects
+    # contact from reflex_grasp_lead [s] before its first close.
+    # Compensate the joint PD's deflection under the estimated external torque
+    # (systems/g1/joint_targets.py), so the hand sits at the impedance law's target.
+    compensate_deflection: bool = False
+    # Time constant of that compensation's low-pass [s].
+    deflection_time_constant: float = 0.0
+    reflex_max_deviation: float = 0.0
+    reflex_min_force: float = 0.0
+    reflex_retreat: float = 0.0
+    reflex_grasp_lead: float = 0.0
 
 
 @dataclass(kw_only=True)
@@ -208,6 +221,12 @@ def check_values(cfg: G1StationConfig, *, file: str) -> None:
     num(im.k_si_per_unit, "impedance.k_si_per_unit", lo=0.0, hi=1e4, lo_open=True)
     num(im.d_si_per_unit, "impedance.d_si_per_unit", lo=0.0, hi=1e4, lo_open=True)
     num(im.observer_gain, "impedance.observer_gain", lo=0.0, hi=1e4, lo_open=True, unit="1/s")
+    boolean(im.compensate_deflection, file=file, field="impedance.compensate_deflection")
+    num(im.deflection_time_constant, "impedance.deflection_time_constant", lo=0.0, hi=10.0, lo_open=True, unit="s")
+    num(im.reflex_max_deviation, "impedance.reflex_max_deviation", lo=0.0, hi=1.0, lo_open=True, unit="m")
+    num(im.reflex_min_force, "impedance.reflex_min_force", lo=0.0, hi=1e3, unit="N")
+    num(im.reflex_retreat, "impedance.reflex_retreat", lo=0.0, hi=0.2, unit="m")
+    num(im.reflex_grasp_lead, "impedance.reflex_grasp_lead", lo=0.0, hi=10.0, unit="s")
     num(cfg.perception.min_label_confidence, "perception.min_label_confidence", lo=0.0, hi=1.0)
     cam = cfg.camera
     integer(cam.width, file=file, field="camera.width", lo=8, hi=8192)

@@ -83,6 +83,17 @@ impedance:
   k_si_per_unit: 100.0          # N/m per paper unit
   d_si_per_unit: 20.0           # N s/m per paper unit
   observer_gain: 50.0           # 1/s: the estimate lags with time constant 20 ms
+  # Targets of the joint PD moved by -tau_ext/kp (systems/g1/joint_targets.py): the
+  # object then feels the law's K, not K in series with the joints' PD springs.
+  compensate_deflection: true
+  deflection_time_constant: 0.3 # s: low-passed, so the contact dynamics keep the PD's spring
+  # Contact reflex (systems/g1/contact_reflex.py): before its planned contact an arm whose
+  # estimated hand force exceeds K_min * reflex_max_deviation (>= reflex_min_force) stops:
+  # it holds its compliant pose moved reflex_retreat along the force, gripper held.
+  reflex_max_deviation: 0.025   # m: 3.75-15 N over the database's K 1.5-6
+  reflex_min_force: 3.0         # N
+  reflex_retreat: 0.03          # m
+  reflex_grasp_lead: 0.1        # s before the first gripper close
 
 # Perception -> retrieval: a label whose confidence (product of the yes/no answer
 # probabilities along the question path) is below this gives retrieval's safe fallback.

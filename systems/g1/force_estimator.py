@@ -138,6 +138,7 @@ class ExternalForceEstimator(LeafSystem):
         output_ports:
         - F_ext
         - tau_ext
+        - tau_hand
 
     Generalized-momentum observer → external force at a hand point, world frame.
 
@@ -148,7 +149,8 @@ class ExternalForceEstimator(LeafSystem):
     Outputs (read discrete state, no direct feedthrough): ``F_ext`` (3-vector, N, force
     exerted by the environment on the hand at point P, world frame), ``tau_ext``
     (n-vector, the observer residual r on the arm's joints, in the order of
-    `velocity_indices`).
+    `velocity_indices`), ``tau_hand`` (n-vector, Jᵀ F_ext: the part of tau_ext that the
+    estimated force at P explains, same order).
 
     Periodic discrete update at ``period`` (default: the plant's time step), offset 0. The
     first update only records (q, v) (the plant has not stepped yet); estimates start at
@@ -230,6 +232,7 @@ class ExternalForceEstimator(LeafSystem):
         self._primed_index = self.DeclareDiscreteState(1)
         self._r_index = self.DeclareDiscreteState(indices.size)
         self._F_index = self.DeclareDiscreteState(3)
+        self._tau_hand_index = self.DeclareDiscreteState(indices.size)
 
         self.DeclarePeriodicDiscreteUpdateEvent(period_sec=self._period, offset_sec=0.0,
                                                 update=self._update)
@@ -237,6 +240,7 @@ class ExternalForceEstimator(LeafSystem):
 
         self._F_ext_port = self.DeclareStateOutputPort("F_ext", self._F_index)
         self._tau_ext_port = self.DeclareStateOutputPort("tau_ext", self._r_index)
+        self._tau_hand_port = self.DeclareStateOutputPort("tau_hand", self._tau_hand_index)
 
     # -- port getters and properties ------------------------------------------------------
     def get_state_input_port(self):
@@ -250,6 +254,9 @@ class ExternalForceEstimator(LeafSystem):
 
     def get_tau_ext_output_port(self):
         return self._tau_ext_port
+
+    def get_tau_hand_output_port(self):
+        return self._tau_hand_port
 
     @property
     def period(self) -> float:
@@ -288,5 +295,7 @@ class ExternalForceEstimator(LeafSystem):
         J = plant.CalcJacobianTranslationalVelocity(
             pc, JacobianWrtVariable.kV, self._hand_frame, self._p_HP,
             plant.world_frame(), plant.world_frame())[:, idx]
+        F = damped_least_squares_force(J, r, self._damping)
         discrete_state.set_value(self._r_index, r)
-        discrete_state.set_value(self._F_index, damped_least_squares_force(J, r, self._damping))
+        discrete_state.set_value(self._F_index, F)
+        discrete_state.set_value(self._tau_hand_index, J.T @ F)
