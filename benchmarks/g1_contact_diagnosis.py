@@ -204,6 +204,10 @@ def plot(d: dict, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=72)
     plt.close(fig)
+    from PIL import Image
+
+    # A small file for docs/img: 64-colour palette PNG.
+    Image.open(path).convert("RGB").quantize(colors=64).save(path, optimize=True)
 
 
 def main(argv=None) -> int:

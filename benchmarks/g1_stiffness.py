@@ -7,7 +7,7 @@ hand point (the plant's applied-spatial-force input: an ExternallyAppliedSpatial
 the hand's body), one axis at a time, and the measured hand displacement at steady state
 gives k_eff = ΔF / Δx per axis, compared with the law's K_SI.
 
-    python benchmarks/g1_stiffness.py [--K 1.5,3,6] [--force 5] [--seed 0]
+    python benchmarks/g1_stiffness.py [--K 1.5,3,6] [--force 5] [--seed 0] [--no-compensation]
 """
 from __future__ import annotations
 
@@ -36,8 +36,10 @@ def hold_still_instance(seed: int = 0):
     return sample_instance(s, seed)
 
 
-def measure(K: float, D: float, *, force: float = 5.0, seed: int = 0, side: str = "right") -> dict:
-    """k_eff per axis [N/m] for paper-scale gains K, D on `side` (both arms get them)."""
+def measure(K: float, D: float, *, force: float = 5.0, seed: int = 0, side: str = "right",
+            compensate: bool = True) -> dict:
+    """k_eff per axis [N/m] for paper-scale gains K, D on `side` (both arms get them);
+    `compensate`: the joint-deflection compensation on or off (whatever the station file says)."""
     from pydrake.multibody.math import SpatialForce
     from pydrake.multibody.plant import ExternallyAppliedSpatialForce
     from pydrake.systems.analysis import Simulator
@@ -50,7 +52,9 @@ def measure(K: float, D: float, *, force: float = 5.0, seed: int = 0, side: str 
     cfg = load_station_config()
     # The probe's push is unplanned contact: the contact reflex (which would hold the arm
     # and retreat) is disarmed by a deviation allowance of 1 m.
-    cfg = dataclasses.replace(cfg, impedance=dataclasses.replace(cfg.impedance, reflex_max_deviation=1.0))
+    cfg = dataclasses.replace(cfg, impedance=dataclasses.replace(
+        cfg.impedance, reflex_max_deviation=1.0,
+        compensate_deflection=compensate))
     arm = ArmParameters(K=(K, K, K), D=(D, D, D), gripper_angle=0.0)
     pipeline = build_g1_pipeline(hold_still_instance(seed), control_parameters=ControlParameters(
         left=arm, right=arm, note="stiffness probe"), camera=False, cfg=cfg)
@@ -110,11 +114,13 @@ def main(argv=None) -> int:
     ap.add_argument("--D-ratio", type=float, default=1.0, help="D = this * sqrt(K) (ζ in paper units)")
     ap.add_argument("--force", type=float, default=5.0, help="applied force [N]")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-compensation", action="store_true", help="without the joint-deflection compensation")
     args = ap.parse_args(argv)
     print("| K (paper) | K_SI [N/m] | k_eff x | k_eff y | k_eff z | k_eff / K_SI (x, y, z) |")
     print("|---|---|---|---|---|---|")
     for K in (float(x) for x in args.K.split(",")):
-        r = measure(K, args.D_ratio * np.sqrt(K), force=args.force, seed=args.seed)
+        r = measure(K, args.D_ratio * np.sqrt(K), force=args.force, seed=args.seed,
+                    compensate=not args.no_compensation)
         print(f"| {K:g} | {r['K_si']:.0f} | " + " | ".join(f"{k:.0f}" for k in r["k_eff"]) + " | "
               + ", ".join(f"{q:.2f}" for q in r["ratio"]) + " |", flush=True)
     return 0

@@ -47,3 +47,56 @@ def test_an_unexpected_obstacle_before_a_grasp_triggers_the_reflex_and_is_not_cr
     s = run(G1RunSpec(scenario="g1/grasp_lift", pin_label=True, perturb=("obstacle",))).summary
     assert s["reflex"] is not None and s["reflex"]["time"] < 2.5, s["reflex"]
     assert s["object_peak_forces"]["foam_obstacle"] <= 20.0
+
+
+def _reflex_with_inputs(F_right, *, t, start=2.5):
+    from pydrake.common.value import Value
+    from pydrake.math import RigidTransform
+
+    from common.types import ArmParameters, ControlParameters
+    from systems.g1.contact_reflex import ContactReflex
+
+    reflex = ContactReflex(contact_start={"left": math.inf, "right": start}, k_si_per_unit=100.0,
+                           max_deviation=0.025, min_force=3.0, retreat=0.03, period=0.01)
+    context = reflex.CreateDefaultContext()
+    context.SetTime(t)
+    arm = ArmParameters(K=(4.0, 4.0, 4.0), D=(1.5, 1.5, 1.5), gripper_angle=0.2)
+    reflex.GetInputPort("control_parameters").FixValue(context, Value(ControlParameters(left=arm, right=arm)))
+    reflex.GetInputPort("gripper_command").FixValue(context, [0.0, 0.0])
+    for side in ("left", "right"):
+        reflex.GetInputPort(f"X_WD_{side}").FixValue(context, Value(RigidTransform([0.4, 0.0, 0.9])))
+        reflex.GetInputPort(f"X_WC_{side}").FixValue(context, Value(RigidTransform([0.4, 0.0, 0.85])))
+        reflex.GetInputPort(f"F_ext_{side}").FixValue(context, F_right if side == "right" else [0.0, 0.0, 0.0])
+    return reflex, context
+
+
+def _update(reflex, context):
+    state = reflex.AllocateDiscreteVariables()
+    reflex.CalcForcedDiscreteVariableUpdate(context, state)
+    context.SetDiscreteState(state.value(0))
+
+
+def test_a_force_above_the_limit_before_planned_contact_holds_the_arm_back_along_the_force():
+    reflex, context = _reflex_with_inputs([0.0, 0.0, 12.0], t=2.0)  # limit: 4 * 100 * 0.025 = 10 N
+    _update(reflex, context)
+    X = reflex.GetOutputPort("X_WD_right").Eval(context)
+    # The compliant pose (z 0.85) moved 3 cm along the force (+z), not the plan's z 0.9.
+    assert np.allclose(X.translation(), [0.4, 0.0, 0.88])
+    event = reflex.event(context)
+    assert event["arm"] == "right" and event["time"] == pytest.approx(2.0) and event["force"] == pytest.approx(12.0)
+    # Latched: the plan moving on changes nothing, and the gripper stays as it was.
+    from pydrake.common.value import Value
+    from pydrake.math import RigidTransform
+    reflex.GetInputPort("X_WD_right").FixValue(context, Value(RigidTransform([0.5, 0.0, 0.8])))
+    reflex.GetInputPort("gripper_command").FixValue(context, [0.0, 1.0])
+    assert np.allclose(reflex.GetOutputPort("X_WD_right").Eval(context).translation(), [0.4, 0.0, 0.88])
+    assert reflex.GetOutputPort("gripper_command").Eval(context)[1] == 0.0
+
+
+@pytest.mark.parametrize("F, t", [([0.0, 0.0, 8.0], 2.0),    # below the limit
+                                  ([0.0, 0.0, 30.0], 2.6)])  # during the planned contact
+def test_no_reflex_below_the_limit_or_during_planned_contact(F, t):
+    reflex, context = _reflex_with_inputs(F, t=t)
+    _update(reflex, context)
+    assert reflex.event(context) is None
+    assert np.allclose(reflex.GetOutputPort("X_WD_right").Eval(context).translation(), [0.4, 0.0, 0.9])

@@ -83,9 +83,10 @@ impedance:
   k_si_per_unit: 100.0          # N/m per paper unit
   d_si_per_unit: 20.0           # N s/m per paper unit
   observer_gain: 50.0           # 1/s: the estimate lags with time constant 20 ms
-  # Targets of the joint PD moved by -tau_ext/kp (systems/g1/joint_targets.py): the
-  # object then feels the law's K, not K in series with the joints' PD springs.
-  compensate_deflection: true
+  # Targets of the joint PD moved by -J^T F_ext/kp (systems/g1/joint_targets.py): the
+  # object then feels the law's K, not K in series with the joints' PD springs (0.4-0.9 K).
+  # Off: the database's gains were calibrated on the uncompensated arm (docs/g1_compliance.md).
+  compensate_deflection: false
   deflection_time_constant: 0.3 # s: low-passed, so the contact dynamics keep the PD's spring
   # Contact reflex (systems/g1/contact_reflex.py): before its planned contact an arm whose
   # estimated hand force exceeds K_min * reflex_max_deviation (>= reflex_min_force) stops:

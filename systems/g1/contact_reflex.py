@@ -116,6 +116,7 @@ class ContactReflex(LeafSystem):
         self._n = 14
         self._state = self.DeclareDiscreteState(np.zeros(self._n * len(ARMS)))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
         for side in ARMS:
             self.DeclareAbstractOutputPort(
                 f"X_WD_{side}", lambda: Value(RigidTransform()),
