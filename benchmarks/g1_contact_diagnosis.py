@@ -227,7 +227,12 @@ def main(argv=None) -> int:
     for name in [s for s in args.scenarios.split(",") if s]:
         seed = load_scenario(name).seed + args.seed_offset
         d = diagnose(name, seed, args.gains, cfg=baseline_config() if args.baseline else None)
-        d["variant"] = "baseline: no reflex, no deflection compensation" if args.baseline else "reflex + compensation"
+        if args.baseline:
+            d["variant"] = "baseline: no reflex, no deflection compensation"
+        else:
+            from models.g1.config import load_station_config
+            d["variant"] = "with the reflex, deflection compensation " + (
+                "on" if load_station_config().impedance.compensate_deflection else "off")
         plot(d, args.out / f"contact_{name.removeprefix('g1/')}{args.suffix}.png")
         s = summarize(d)
         results.append(s)

@@ -17,9 +17,10 @@ import sys
 
 import numpy as np
 
-# Each phase (no force, then +F along x, y, z in turn) lasts this long [s]; the steady
+# Each phase (+F along x, y, z in turn, each followed by no force) lasts this long [s]
+# (four time constants of the deflection compensation's low-pass); the steady
 # state is the mean over its last SETTLE_WINDOW.
-PHASE_S = 0.8
+PHASE_S = 1.2
 SETTLE_WINDOW_S = 0.2
 # The first (unloaded) phase is longer: the arm settles from its randomized start pose.
 FIRST_PHASE_S = 1.5
