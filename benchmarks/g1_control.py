@@ -172,6 +172,9 @@ def main(argv=None) -> int:
             extra = []
             for setting in ("stiff", "soft"):
                 b = rows_of(name, setting, "nominal")
+                if not b:
+                    extra.append("-")
+                    continue
                 bad = next((f"seed {r['seed']}: {failure(r)}" for r in b if failure(r)), "")
                 extra.append(f"{ok(b)}" + (f": {bad}" if bad else f" (peak {arm_med(b, arm, 'max_contact_force'):.1f} N)"))
             print(f"| {task} ({arm[0].upper()}) | {paper} | {arm_med(rs, arm, 'mean_abs_z_err') * 100:.2f} | "
@@ -180,7 +183,8 @@ def main(argv=None) -> int:
                   f"{ok(rs)} | {extra[0]} | {extra[1]} |")
 
     print("\n### Under model error (the plan is wrong): checks met · median peak true contact force at the "
-          "hand [N] · median peak virtual force [N]\n")
+          "hand [N] · median peak virtual force [N] (obstacle: its peak single-contact force, median and max "
+          "over the seeds; reflex: runs whose contact reflex latched)\n")
     print("| task | condition | " + " | ".join(SETTINGS) + " |")
     print("|---|---|" + "---|" * len(SETTINGS))
     totals = {(s, c): [0, 0] for s in SETTINGS for c in conditions}
@@ -199,7 +203,8 @@ def main(argv=None) -> int:
                 text = (f"{n_ok}/{len(rs)} · {arm_med(rs, arm, 'max_contact_force'):.1f} · "
                         f"{arm_med(rs, arm, 'max_virtual_force'):.1f}")
                 if condition == "obstacle":
-                    text += f" (on the obstacle {med(r.get('object_peak_forces', {}).get(OBSTACLE) for r in rs):.1f})"
+                    on = [r.get('object_peak_forces', {}).get(OBSTACLE) for r in rs]
+                    text += f" (on the obstacle {med(on):.1f}, max {max((v for v in on if v is not None), default=float('nan')):.1f})"
                 n_reflex = sum(bool(r.get("reflex")) for r in rs)
                 if n_reflex:
                     text += f" reflex {n_reflex}/{len(rs)}"
@@ -216,7 +221,7 @@ def main(argv=None) -> int:
     print("|---|" + "---|" * len(SETTINGS))
     for condition in conditions:
         print(f"| {condition} | " + " | ".join(
-            f"{med(r.get('real_time_factor') for n in names for r in rows_of(n, s, condition)):.2f}"
+            f"{med(r.get('timing', {}).get('real_time_factor', r.get('real_time_factor')) for n in names for r in rows_of(n, s, condition)):.2f}"
             for s in SETTINGS) + " |")
     failures = [(r["scenario"], r["seed"], failure(r)) for r in report["runs"] if r.get("runner_error")]
     for name, seed, why in failures:
