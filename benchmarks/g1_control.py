@@ -228,7 +228,7 @@ def main(argv=None) -> int:
         xa, xb = [], []
         for name in names:
             for condition in condition_list:
-                for ka, kb in zip(cell[(name, a, condition)], cell[(name, b, condition)]):
+                for ka, kb in zip(cell.get((name, a, condition), []), cell.get((name, b, condition), [])):
                     if ka in runs and kb in runs:
                         xa.append(bool(runs[ka].get("success")))
                         xb.append(bool(runs[kb].get("success")))
