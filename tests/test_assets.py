@@ -1,9 +1,9 @@
-"""Third-party visual assets (models/assets.py): the package map resolves pybullet_data; the
-table and floor change only in their visuals; the committed box meshes are what the
-generator writes; the distractor splits are disjoint, load and render; the cache rebuilds."""
+"""Third-party visual assets (models/assets.py): the package map resolves the repository's
+pybullet_data copy, which holds every file read; the table and floor change only in their
+visuals; the committed box meshes are what the generator writes; the distractor splits are
+disjoint, load and render; the cache rebuilds."""
 import json
 import re
-import sys
 
 import numpy as np
 import pytest
@@ -45,10 +45,36 @@ def test_package_map_resolves_pybullet_data_and_its_opaque_copies():
             assert im.mode == "RGB"
 
 
-def test_missing_pybullet_data_is_one_user_error(monkeypatch):
-    monkeypatch.setitem(sys.modules, "pybullet_data", None)
-    with pytest.raises(UserError, match="pip install pybullet==3.2.7"):
+def test_missing_pybullet_data_copy_is_one_user_error(monkeypatch, tmp_path):
+    monkeypatch.setattr(assets, "DATA", tmp_path / "nope")
+    with pytest.raises(UserError, match=f"{tmp_path / 'nope'}: missing") as e:
         assets.pybullet_data_path()
+    assert "\n" not in str(e.value)
+
+
+def test_every_file_the_assets_read_is_in_the_repository_copy():
+    """The table and floor textures, each distractor mesh, its MTL and texture maps and the
+    URDF its colour comes from: all in models/objects/pybullet_data, nothing from a package."""
+    data = assets.pybullet_data_path()
+    assert data.is_relative_to(assets.REPO)
+    needed = {*assets.OPAQUE_TEXTURES, "LICENSE.txt", "domino/license.txt"}
+    for spec in assets.distractor_specs(data):
+        needed.add(spec.rel)
+        if spec.name.startswith("random_"):
+            needed.add(spec.rel.replace(".obj", ".urdf"))
+    for rel in sorted(needed):
+        assert (data / rel).is_file(), rel
+
+
+def test_the_copy_is_what_its_file_list_records():
+    import hashlib
+
+    data = assets.pybullet_data_path()
+    listed = dict(reversed(line.split("  ", 1)) for line in (data / "FILES.sha256").read_text().splitlines())
+    present = {str(p.relative_to(data)) for p in data.rglob("*") if p.is_file()} - {"FILES.sha256"}
+    assert set(listed) == present
+    for rel, digest in listed.items():
+        assert hashlib.sha256((data / rel).read_bytes()).hexdigest() == digest, rel
 
 
 @pytest.mark.parametrize("name", ["table", "floor"])

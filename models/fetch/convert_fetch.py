@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
-"""Converts the Fetch MJCF shipped with gymnasium-robotics into a Drake URDF.
+"""Converts the Fetch MJCF of gymnasium-robotics 1.4.2 into a Drake URDF.
 
-Source: `gymnasium_robotics/envs/assets/fetch/robot.xml` (body tree, joint axes, ranges,
-`ref` offsets, inertias) and `shared.xml` (mesh files, colours). Output, in
+Source: the copy of the package's Fetch assets kept in `models/fetch/mjcf/` (ASSETS.md there
+gives their origin and licences): `fetch/robot.xml` (body tree, joint axes, ranges, `ref`
+offsets, inertias), `fetch/shared.xml` (mesh files, colours) and `stls/fetch/*.stl`. Output, in
 `models/fetch/generated/` (gitignored, see models/fetch/.gitignore; regenerated on first use
 by `ensure_fetch_urdf()`; deterministic):
 
@@ -34,6 +35,7 @@ import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis, Quaternion
 from pydrake.math import RollPitchYaw, RotationMatrix
 
+from common.errors import UserError
 from common.jsonio import write_text_atomic
 
 HERE = Path(__file__).resolve().parent
@@ -80,14 +82,15 @@ FINGER_CONTACT = """
       </drake:proximity_properties>"""
 
 
-def mjcf_dir() -> Path:
-    """The gymnasium-robotics Fetch asset directory (raises if the package is missing)."""
-    import importlib.util
+MJCF = HERE / "mjcf" / "fetch"   # the MJCF files; their meshes are in ../stls/fetch
 
-    spec = importlib.util.find_spec("gymnasium_robotics")
-    if spec is None or spec.origin is None:
-        raise RuntimeError("gymnasium-robotics is not installed; it ships the Fetch MJCF")
-    return Path(spec.origin).parent / "envs" / "assets" / "fetch"
+
+def mjcf_dir() -> Path:
+    """The Fetch MJCF directory (models/fetch/mjcf/fetch), or a one-line UserError."""
+    for name in ("robot.xml", "shared.xml"):
+        if not (MJCF / name).is_file():
+            raise UserError(f"{MJCF / name}: missing; it is part of the repository (git checkout models/fetch/mjcf)")
+    return MJCF
 
 
 def _floats(text: str | None, default) -> np.ndarray:
