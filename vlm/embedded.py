@@ -28,6 +28,7 @@ import numpy as np
 
 from common.errors import UserError
 from common.paths import REPO
+from common.weights import check as check_sha256
 from vlm.backend import BackendBase, as_rgb
 from vlm.image import MODEL_SIZE, to_model_input
 
@@ -215,7 +216,8 @@ def check_tensors(header: dict, expected: dict, path: Path) -> None:
 
 def load_weights(path: Path | str):
     """(net, arch, questions, meta, tensors) of a weights file, checked as described above
-    (metadata, tensor names, shapes, dtypes, finite values) before anything is built; a bad
+    (the sha256 models/weights.sha256 records for it, if any; metadata, tensor names, shapes,
+    dtypes, finite values) before anything is built; a bad
     file is one line naming it. Used by EmbeddedBackend and by `app.py train --init`."""
     import torch
     from safetensors import SafetensorError
@@ -224,6 +226,7 @@ def load_weights(path: Path | str):
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: embedded VLM weights missing; {TRAIN_HINT}")
+    check_sha256(path)  # a file models/weights.sha256 lists must have its recorded hash
     try:
         with safe_open(str(path), framework="pt") as f:
             arch, questions, meta = check_metadata(f.metadata() or {}, path)

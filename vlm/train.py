@@ -30,6 +30,9 @@ import numpy as np
 from PIL import Image
 
 from common.errors import UserError
+from common.paths import REPO
+from common.weights import TABLE as SHA256_TABLE
+from common.weights import record as record_sha256
 from vlm.embedded import (
     ARCH,
     WEIGHTS,
@@ -294,6 +297,10 @@ def train(*, data: list[Path], val: list[Path], epochs: int = 14, batch: int = 6
     if init_meta is not None:
         meta["init"] = init_meta
     save_weights(Path(out), net, tree.questions, q_np, meta)
+    # A weights file inside the repository gets its sha256 recorded (models/weights.sha256),
+    # or the loader would refuse the retrained shipped file; one outside is not checked.
+    if (name := record_sha256(Path(out))) is not None:
+        log.info("recorded the sha256 of %s in %s", name, SHA256_TABLE.relative_to(REPO))
     n_params = sum(p.numel() for p in net.parameters())
     meta["parameters"] = int(n_params)
     meta["file_bytes"] = Path(out).stat().st_size

@@ -41,6 +41,7 @@ import numpy as np
 
 from common.errors import UserError
 from common.paths import REPO
+from common.weights import check as check_sha256
 from vlm.fetch.actions import ACTIONS, INVALID, read_line
 from vlm.fetch.dataset import IMAGE_SIZE, agent_image
 
@@ -380,13 +381,15 @@ def check_arch(metadata: dict, path: Path) -> tuple[dict, dict]:
 
 
 def load_weights(path: Path):
-    """(net in eval mode, arch, meta) from a weights file; one-line UserError otherwise."""
+    """(net in eval mode, arch, meta) from a weights file (checked against the sha256
+    models/weights.sha256 records for it, if any); one-line UserError otherwise."""
     import torch
     from safetensors import SafetensorError
     from safetensors.torch import safe_open
 
     if not path.is_file():
         raise UserError(f"{path}: embedded OWMM agent weights missing; {TRAIN_HINT}")
+    check_sha256(path)  # a file models/weights.sha256 lists must have its recorded hash
     try:
         with safe_open(str(path), framework="pt") as f:
             arch, meta = check_arch(f.metadata() or {}, path)

@@ -37,6 +37,9 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import UserError
+from common.paths import REPO
+from common.weights import TABLE as SHA256_TABLE
+from common.weights import record as record_sha256
 from vlm.fetch.dataset import IMAGE_SIZE, NUM_FRAMES, iter_shards, read_manifest
 from vlm.fetch.embedded_agent import (
     ACTIONS,
@@ -461,6 +464,10 @@ def train(*, data: list[Path], val: list[Path] | None = None, holdout: float | N
              100 * meta["agent"]["decision_accuracy"], meta["agent"]["ms_median"], meta["agent"]["ms_p90"],
              meta["agent"]["ms_first_of_episode"])
     save_weights(Path(out), net, ARCH, meta)
+    # A weights file inside the repository gets its sha256 recorded (models/weights.sha256),
+    # or the loader would refuse the retrained shipped file; one outside is not checked.
+    if (name := record_sha256(Path(out))) is not None:
+        log.info("recorded the sha256 of %s in %s", name, SHA256_TABLE.relative_to(REPO))
     meta["file_bytes"] = Path(out).stat().st_size
     if card is not None:
         write_card(Path(card), Path(out), meta)
