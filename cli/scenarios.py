@@ -129,13 +129,13 @@ DIAGRAM_FORMATS = (".svg", ".dot")
 
 
 def graphviz_executable() -> Path:
-    """The `graphviz-pure` layout program (pip package graphviz-pure, installed beside this
-    Python by `make setup`); pydot looks programs up on PATH, so it gets the full path."""
+    """The `graphviz-pure` layout program (pip package graphviz-pure, the project's `draw`
+    extra, installed beside this Python); pydot looks programs up on PATH, so it gets the full path."""
     exe = Path(sys.executable).parent / "graphviz-pure"
     if not exe.exists():
         found = shutil.which("graphviz-pure")
         if found is None:
-            raise UserError("graphviz-pure is not installed: run `make setup` (pyproject.toml lists it)")
+            raise UserError("diagram SVG: graphviz-pure is not installed: pip install -e '.[draw]'")
         exe = Path(found)
     return exe
 
@@ -149,7 +149,10 @@ def draw(diagram, out: Path, *, depth: int) -> Path:
     if out.suffix == ".dot":
         out.write_text(dot)
         return out
-    import pydot
+    try:
+        import pydot
+    except ImportError:
+        raise UserError("diagram SVG: pydot is not installed: pip install -e '.[draw]'") from None
 
     graph = pydot.graph_from_dot_data(dot)[0]
     out.write_bytes(graph.create_svg(prog=str(graphviz_executable())))
@@ -161,7 +164,8 @@ def cmd_diagram(args) -> int:
         raise UserError(f"--depth must be >= 1, got {args.depth}")
     if Path(args.out).suffix not in DIAGRAM_FORMATS:
         raise UserError(f"--out {args.out}: the file name must end in {' or '.join(DIAGRAM_FORMATS)}")
-    graphviz_executable()  # fail before building the diagram
+    if Path(args.out).suffix == ".svg":
+        graphviz_executable()  # fail before building the diagram
     if args.robot == "g1":
         from diagrams.g1.run import example_diagram
     else:

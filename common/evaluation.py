@@ -146,7 +146,7 @@ def ray_version() -> str:
     try:
         import ray
     except ImportError:
-        raise UserError("--ray: Ray is not installed (pyproject.toml pins ray; run `make setup`)") from None
+        raise UserError("--ray: Ray is not installed (the project's cluster extra): pip install -e '.[cluster]'") from None
     return ray.__version__
 
 
