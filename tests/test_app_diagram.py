@@ -11,6 +11,7 @@ from app import main
                "monitor"]),
 ])
 def test_diagram_draws_every_stage_of_the_robots_top_level_diagram(tmp_path, robot, boxes, capsys):
+    pytest.importorskip("pydot", reason="SVG diagrams need the draw extra: pip install -e '.[draw]'")
     out = tmp_path / f"{robot}.svg"
     assert main(["diagram", robot, "--out", str(out)]) == 0
     svg = out.read_text()
