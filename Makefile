@@ -21,6 +21,9 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PIP) --upgrade pip
 	$(PIP) torch==2.13.0
 	$(PIP) -e .
+	# The Fetch MJCF and meshes: the package's files only, not MuJoCo and the rest it depends
+	# on (models/fetch/ASSETS.md says why they are not kept in this repository).
+	$(PIP) --no-deps gymnasium-robotics==1.4.2
 	touch $(STAMP)
 
 # The extras for the test suite (tests that use Ray, pinocchio, MuJoCo and the diagram

@@ -68,3 +68,21 @@ def test_an_svg_diagram_without_the_draw_extra_names_it(monkeypatch, tmp_path):
     with pytest.raises(UserError, match=r"pydot is not installed: pip install -e '\.\[draw\]'"):
         scenarios.draw(Diagram(), tmp_path / "d.svg", depth=1)
     assert scenarios.draw(Diagram(), tmp_path / "d.dot", depth=1).read_text() == "digraph { a -> b }"
+
+
+def test_the_fetch_mjcf_package_is_installed_without_its_dependencies():
+    from models.fetch.convert_fetch import GYMNASIUM_ROBOTICS
+
+    assert f"--no-deps {GYMNASIUM_ROBOTICS}" in (REPO / "Makefile").read_text()
+    assert not (REPO / "models" / "fetch" / "mjcf").exists()  # upstream CC BY-NC-SA: not redistributed
+
+
+def test_a_missing_fetch_mjcf_package_names_the_install_command(monkeypatch):
+    import importlib.util
+
+    from models.fetch import convert_fetch
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "gymnasium_robotics" else real(name, *a))
+    with pytest.raises(UserError, match=r"pip install --no-deps gymnasium-robotics==1\.4\.2"):
+        convert_fetch.mjcf_dir()

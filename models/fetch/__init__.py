@@ -1,2 +1,2 @@
-"""The Fetch model: converter from the gymnasium-robotics Fetch MJCF (a copy in mjcf/) to a
-Drake URDF (convert_fetch.py)."""
+"""The Fetch model: converter from the gymnasium-robotics Fetch MJCF (the installed package's
+files) to a Drake URDF (convert_fetch.py)."""

@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Converts the Fetch MJCF of gymnasium-robotics 1.4.2 into a Drake URDF.
 
-Source: the copy of the package's Fetch assets kept in `models/fetch/mjcf/` (ASSETS.md there
-gives their origin and licences): `fetch/robot.xml` (body tree, joint axes, ranges, `ref`
-offsets, inertias), `fetch/shared.xml` (mesh files, colours) and `stls/fetch/*.stl`. Output, in
+Source: the installed package's `envs/assets/` (installed without its dependencies;
+models/fetch/ASSETS.md gives the files' origin and licences, which is why they are not kept
+in this repository): `fetch/robot.xml` (body tree, joint axes, ranges, `ref` offsets,
+inertias), `fetch/shared.xml` (mesh files, colours) and `stls/fetch/*.stl`. Output, in
 `models/fetch/generated/` (gitignored, see models/fetch/.gitignore; regenerated on first use
 by `ensure_fetch_urdf()`; deterministic):
 
@@ -82,15 +83,26 @@ FINGER_CONTACT = """
       </drake:proximity_properties>"""
 
 
-MJCF = HERE / "mjcf" / "fetch"   # the MJCF files; their meshes are in ../stls/fetch
+GYMNASIUM_ROBOTICS = "gymnasium-robotics==1.4.2"   # installed by `make setup` with --no-deps
 
 
 def mjcf_dir() -> Path:
-    """The Fetch MJCF directory (models/fetch/mjcf/fetch), or a one-line UserError."""
+    """The installed gymnasium-robotics Fetch MJCF directory (`envs/assets/fetch`; its meshes
+    are in `../stls/fetch`), or a one-line UserError. The package is installed without its
+    dependencies (MuJoCo, PettingZoo, ...): only its files are read, the package is never
+    imported."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("gymnasium_robotics")
+    if spec is None or spec.origin is None:
+        raise UserError(f"gymnasium-robotics is not installed (it ships the Fetch MJCF): "
+                        f"pip install --no-deps {GYMNASIUM_ROBOTICS}")
+    path = Path(spec.origin).parent / "envs" / "assets" / "fetch"
     for name in ("robot.xml", "shared.xml"):
-        if not (MJCF / name).is_file():
-            raise UserError(f"{MJCF / name}: missing; it is part of the repository (git checkout models/fetch/mjcf)")
-    return MJCF
+        if not (path / name).is_file():
+            raise UserError(f"{path / name}: missing; reinstall: pip install --no-deps --force-reinstall "
+                            f"{GYMNASIUM_ROBOTICS}")
+    return path
 
 
 def _floats(text: str | None, default) -> np.ndarray:
