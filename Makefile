@@ -1,7 +1,8 @@
 # Two commands on a fresh machine:
 #   make demo   -- set up .venv (the core dependencies), build the models, run a G1 scenario
 #                  end to end, write its recording
-#   make test   -- same set-up plus the test, cluster and draw extras, then the test suite
+#   make test   -- same set-up plus the test, cluster and draw extras, then `make lint`
+#                  (ruff, configured in pyproject.toml) and the test suite
 # Every install is pinned by constraints.txt (all indirect dependencies); a changed
 # pyproject.toml or constraints.txt reinstalls.
 PYTHON ?= python3
@@ -14,7 +15,7 @@ MESH_STAMP := models/g1/generated/.built
 DEMO ?= g1/apply_pressure
 DEMO_DIR ?= out/demo
 
-.PHONY: setup demo test test-slow benchmarks clean
+.PHONY: setup demo lint test test-slow benchmarks clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -d $(VENV) || $(PYTHON) -m venv $(VENV)
@@ -41,7 +42,10 @@ demo: setup
 	$(PY) app.py run $(DEMO) --record $(DEMO_DIR)
 	@echo "open $(DEMO_DIR)/recording.html in a browser"
 
-test: setup $(EXTRAS_STAMP)
+lint: $(EXTRAS_STAMP)
+	$(PY) -m ruff check .
+
+test: setup $(EXTRAS_STAMP) lint
 	$(PY) -m pytest -q
 
 test-slow: setup $(EXTRAS_STAMP)
