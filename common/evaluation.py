@@ -48,7 +48,7 @@ from functools import partial
 from pathlib import Path
 
 from common.errors import UserError
-from common.jsonio import dumps, to_jsonable, write_json
+from common.jsonio import to_jsonable, write_json
 from common.pool import (
     RETRIES,
     TEST_KILL_KEY,

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-mujoco = pytest.importorskip("mujoco")
-
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
 from models.fetch.convert_fetch import ensure_fetch_urdf, mjcf_dir
+
+mujoco = pytest.importorskip("mujoco")
 
 JOINTS = ["torso_lift_joint", "head_pan_joint", "head_tilt_joint", "shoulder_pan_joint",
           "shoulder_lift_joint", "upperarm_roll_joint", "elbow_flex_joint", "forearm_roll_joint",

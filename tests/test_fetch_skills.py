@@ -130,7 +130,9 @@ def test_place_with_an_empty_gripper_reports_the_drop():
     st, sim, ctx = make(ep)
     # Close the (empty) fingers with a pick at an empty spot, then ask for a place.
     st.diagram.GetInputPort("arm_command").FixValue(ctx, ArmCommand(seq=1, kind="pick", p_W=(2.72, 2.2, 0.80)))
-    in_lift = lambda: arm_state(st, ctx).active and arm_state(st, ctx).plan[arm_state(st, ctx).index].name == "lift"
+    def in_lift():
+        return arm_state(st, ctx).active and arm_state(st, ctx).plan[arm_state(st, ctx).index].name == "lift"
+
     assert run_until(sim, st, ctx, in_lift, 20.0)
     st.diagram.GetInputPort("arm_command").FixValue(ctx, ArmCommand(seq=2, kind="place", p_W=(2.75, 2.25, 0.75)))
     sim.AdvanceTo(ctx.get_time() + 0.1)
@@ -183,7 +185,9 @@ def test_pick_of_a_turned_box_closes_the_fingers_across_its_short_side(yaw_obj):
     g, cmd = perceive_pick(st, ctx)
     assert g.top_shape == "rectangle" and abs(g.width - 0.045) < 0.006
     st.diagram.GetInputPort("arm_command").FixValue(ctx, cmd)
-    in_lift = lambda: arm_state(st, ctx).active and arm_state(st, ctx).plan[arm_state(st, ctx).index].name == "lift"
+    def in_lift():
+        return arm_state(st, ctx).active and arm_state(st, ctx).plan[arm_state(st, ctx).index].name == "lift"
+
     assert run_until(sim, st, ctx, in_lift, ctx.get_time() + 20.0)
     # Closed on the two long faces: the tool's closing axis is along the box's short side
     # (its local y) and the box did not turn in the fingers.

@@ -177,7 +177,9 @@ def _retrieved():
 
 def _fixed_gains(p: ControlParameters) -> ControlParameters:
     """A baseline: fixed gains on both arms, the retrieved gripper angles."""
-    pin = lambda arm: replace(arm, K=(10.0, 10.0, 10.0), D=(3.0, 3.0, 3.0))
+    def pin(arm):
+        return replace(arm, K=(10.0, 10.0, 10.0), D=(3.0, 3.0, 3.0))
+
     return replace(p, left=pin(p.left), right=pin(p.right), note=p.note + "; gains pinned")
 
 
@@ -253,9 +255,11 @@ def test_telemetry_columns_name_each_arm_then_each_object(world):
     plant, g1, block = world
     bodies, frames = hand_setup(plant, g1)
     system = Telemetry(plant=plant, hand_bodies=bodies, hand_frames=frames, objects={"block": block})
-    per_arm = lambda s: ([f"{s}_{k}_{a}" for k in ("des", "cmd", "act") for a in "xyz"]
-                         + [f"{s}_f_hand_{a}" for a in "xyz"] + [f"{s}_finger", f"{s}_f_hand_peak"]
-                         + [f"{s}_f_virtual_{a}" for a in "xyz"] + [f"{s}_f_est_{a}" for a in "xyz"])
+    def per_arm(s):
+        return ([f"{s}_{k}_{a}" for k in ("des", "cmd", "act") for a in "xyz"]
+                + [f"{s}_f_hand_{a}" for a in "xyz"] + [f"{s}_finger", f"{s}_f_hand_peak"]
+                + [f"{s}_f_virtual_{a}" for a in "xyz"] + [f"{s}_f_est_{a}" for a in "xyz"])
+
     expected = per_arm("left") + per_arm("right") + ["block_force", "block_force_peak", "block_x", "block_y",
                                                      "block_z", "block_tilt"]
     assert system.columns() == expected

@@ -201,7 +201,7 @@ def test_failed_run_still_writes_what_was_recorded(tmp_path):
 def test_list_prints_one_g1_name_per_line(capsys):
     assert app.main(["list"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [l for l in lines if l.startswith("g1/")] == SCENARIOS
+    assert [line for line in lines if line.startswith("g1/")] == SCENARIOS
 
 
 def test_unknown_scenario_exits_2_with_one_line_listing_names(capsys):

@@ -435,8 +435,10 @@ def test_pixels_to_box_always_gives_a_box_the_parser_accepts_and_box_to_pixels_a
 @PROPERTY
 @given(st.integers(1, BOX_MAX), st.integers(1, BOX_MAX), st.data())
 def test_a_pixel_box_survives_the_round_trip_through_a_box_grown_by_at_most_one_pixel(w, h, data):
-    u1 = data.draw(st.integers(0, w - 1)); u2 = data.draw(st.integers(u1 + 1, w))
-    v1 = data.draw(st.integers(0, h - 1)); v2 = data.draw(st.integers(v1 + 1, h))
+    u1 = data.draw(st.integers(0, w - 1))
+    u2 = data.draw(st.integers(u1 + 1, w))
+    v1 = data.draw(st.integers(0, h - 1))
+    v2 = data.draw(st.integers(v1 + 1, h))
     p1, q1, p2, q2 = box_to_pixels(pixels_to_box(u1, v1, u2, v2, w, h), w, h)
     assert u1 - 1 <= p1 <= u1 and v1 - 1 <= q1 <= v1
     assert u2 <= p2 <= u2 + 1 and v2 <= q2 <= v2 + 1

@@ -46,7 +46,7 @@ def test_dataset_command_writes_images_and_every_answer(tmp_path):
     import app
 
     assert app.main(["dataset", "--n", "3", "--seed", "1000000", "--out", str(tmp_path)]) == 0
-    rows = [json.loads(l) for l in (tmp_path / "labels.jsonl").read_text().splitlines()]
+    rows = [json.loads(line) for line in (tmp_path / "labels.jsonl").read_text().splitlines()]
     tree = load_tree()
     assert len(rows) == 3
     for r in rows:

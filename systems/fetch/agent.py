@@ -134,7 +134,7 @@ class OwmmAgent(LeafSystem):
             reply = self._policy.decide_privileged(full) if self._privileged else self._policy.decide(obs)
         except ServerUnavailable as e:  # no reply at all: not a decision of the agent
             reply, unavailable = "", " ".join(str(e).split()) or type(e).__name__
-        except Exception as e:  # a broken policy is an invalid reply, not a crash
+        except Exception as e:  # noqa: BLE001 -- a broken policy is an invalid reply, not a crash
             reply = f"<policy error: {type(e).__name__}: {e}>"
         dt = time.perf_counter() - t0
         parsed = None if unavailable else parse_reply(reply)

@@ -434,18 +434,24 @@ def box_to_pixels(box, width: int, height: int) -> tuple[int, int, int, int]:
     """0..1000 box -> pixel box (u1, v1, u2, v2), clipped to the image, u2/v2 exclusive;
     never empty: 0 <= u1 < u2 <= width and 0 <= v1 < v2 <= height."""
     x1, y1, x2, y2 = (float(v) for v in box)
-    u1 = math.floor(x1 / BOX_MAX * width); v1 = math.floor(y1 / BOX_MAX * height)
-    u2 = math.ceil(x2 / BOX_MAX * width); v2 = math.ceil(y2 / BOX_MAX * height)
-    u1 = max(0, min(u1, width - 1)); v1 = max(0, min(v1, height - 1))
+    u1 = math.floor(x1 / BOX_MAX * width)
+    v1 = math.floor(y1 / BOX_MAX * height)
+    u2 = math.ceil(x2 / BOX_MAX * width)
+    v2 = math.ceil(y2 / BOX_MAX * height)
+    u1 = max(0, min(u1, width - 1))
+    v1 = max(0, min(v1, height - 1))
     return (u1, v1, max(u1 + 1, min(u2, width)), max(v1 + 1, min(v2, height)))
 
 
 def pixels_to_box(u1, v1, u2, v2, width: int, height: int) -> tuple[int, int, int, int]:
     """Pixel box (u2/v2 exclusive) -> integer 0..1000 box, as OWMM-Agent writes them; always a
     valid box (0 <= x1 < x2 <= 1000, 0 <= y1 < y2 <= 1000), whatever the pixels (clipped)."""
-    x1 = _floor_div(u1 * BOX_MAX, width); y1 = _floor_div(v1 * BOX_MAX, height)
-    x2 = _ceil_div(u2 * BOX_MAX, width); y2 = _ceil_div(v2 * BOX_MAX, height)
-    x1 = max(0, min(x1, BOX_MAX - 1)); y1 = max(0, min(y1, BOX_MAX - 1))
+    x1 = _floor_div(u1 * BOX_MAX, width)
+    y1 = _floor_div(v1 * BOX_MAX, height)
+    x2 = _ceil_div(u2 * BOX_MAX, width)
+    y2 = _ceil_div(v2 * BOX_MAX, height)
+    x1 = max(0, min(x1, BOX_MAX - 1))
+    y1 = max(0, min(y1, BOX_MAX - 1))
     return (x1, y1, max(x1 + 1, min(x2, BOX_MAX)), max(y1 + 1, min(y2, BOX_MAX)))
 
 
