@@ -26,7 +26,8 @@ def main(argv=None) -> int:
     ap.add_argument("--database", type=Path, default=IMPEDANCE_PATH)
     args = ap.parse_args(argv)
     data = json.loads(args.database.read_text())
-    print("| entry | holds | source | seeds | grid (K x, D x) | own values: checks met (Wilson 95 % interval), peak force [N] "
+    print("| entry | holds | source | seeds | grid (K x, D x) "
+          "| own values: checks met (Wilson 95 % interval), peak force [N] "
           "| best setting: checks met, peak force [N] | decision |")
     print("|---|---|---|---|---|---|---|---|")
     for e in data["entries"]:
@@ -40,10 +41,12 @@ def main(argv=None) -> int:
         own = next((s for s in scores if s["k_scale"] == 1 and s["d_scale"] == 1), None)
         n = len(sweep["seeds"])
         fmt = lambda s: f"{rate(round(s['success_rate'] * n), n)}, {s['max_contact_force']:.1f}"  # noqa: E731
-        grid = f"{'/'.join(f'{k:g}' for k in sweep['grid']['k_scales'])}; {'/'.join(f'{d:g}' for d in sweep['grid']['d_scales'])}"
+        grid = (f"{'/'.join(f'{k:g}' for k in sweep['grid']['k_scales'])}; "
+                f"{'/'.join(f'{d:g}' for d in sweep['grid']['d_scales'])}")
         decision = sweep.get("decision", "")
         print(f"| {e['id']} | {gains_text(e['arms'])} | {prov['source']} | {n} | {grid} | "
-              f"{fmt(own) if own else '-'} | {fmt(best)} (K x{best['k_scale']:g}, D x{best['d_scale']:g}) | {decision} |")
+              f"{fmt(own) if own else '-'} | {fmt(best)} (K x{best['k_scale']:g}, D x{best['d_scale']:g}) "
+              f"| {decision} |")
     return 0
 
 

@@ -52,8 +52,10 @@ def table(rows: list[dict]) -> str:
         f"| crashed episodes | {sum(1 for r in rows if r.get('error') or r.get('runner_error'))} |",
         f"| mean decisions per episode | {steps:.1f} |",
         f"| mean simulated time per episode | {sim / n:.1f} s |",
-        f"| real-time factor (simulated / wall time) | {sim / wall:.2f} |" if wall > 0 else "| real-time factor | n/a |",
-        f"| real-time factor (simulated / CPU time, load independent) | {sim / cpu:.2f} |" if cpu > 0 else "| real-time factor (CPU) | n/a |",
+        (f"| real-time factor (simulated / wall time) | {sim / wall:.2f} |" if wall > 0
+         else "| real-time factor | n/a |"),
+        (f"| real-time factor (simulated / CPU time, load independent) | {sim / cpu:.2f} |" if cpu > 0
+         else "| real-time factor (CPU) | n/a |"),
     ]
     wall_rtf = [f for r in rows if (f := r["timing"].get("real_time_factor"))]
     cpu_rtf = [f for r in rows if (f := r["timing"].get("real_time_factor_cpu"))]
@@ -96,7 +98,8 @@ def add_episode_options(ap: argparse.ArgumentParser, *, out: str) -> None:
     ap.add_argument("--ray", metavar="ADDRESS|local", help="run on Ray instead of the process pool")
     ap.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/report.json")
     ap.add_argument("--compare", metavar="REPORT.json",
-                    help="another eval report of the same seeds (before a change, another agent): print the paired test")
+                    help="another eval report of the same seeds (before a change, another agent): "
+                         "print the paired test")
 
 
 def episode_seeds(args) -> list[int]:

@@ -126,12 +126,13 @@ def main(argv=None) -> int:
             for setting in settings:
                 gains = {"retrieved": None, "stiff": fixed(*stiff, arms), "soft": fixed(*soft, arms)}[setting]
                 for k in range(args.seeds):
-                    spec = G1RunSpec(scenario=name, seed=scenario.seed + args.seed_offset + k, pin_label=True, gains=gains,
-                                     perturb=CONDITIONS[condition](k)).as_dict()
+                    spec = G1RunSpec(scenario=name, seed=scenario.seed + args.seed_offset + k, pin_label=True,
+                                     gains=gains, perturb=CONDITIONS[condition](k)).as_dict()
                     specs.append(spec)
                     cell.setdefault((name, setting, condition), []).append(spec_key(spec))
     print(f"{len(specs)} runs: {len(names)} scenes x {len(settings)} settings x {len(conditions)} conditions x "
-          f"{args.seeds} seeds (scenario seed + {args.seed_offset} + 0..{args.seeds - 1}); stiff K={stiff[0]:g} D={stiff[1]:g}, soft K={soft[0]:g} D={soft[1]:g}", flush=True)
+          f"{args.seeds} seeds (scenario seed + {args.seed_offset} + 0..{args.seeds - 1}); "
+          f"stiff K={stiff[0]:g} D={stiff[1]:g}, soft K={soft[0]:g} D={soft[1]:g}", flush=True)
     if args.tables_only:
         report = load_report(args.out)
         if not report:
@@ -157,7 +158,8 @@ def main(argv=None) -> int:
 
     if "nominal" in conditions:
         print("\n### Nominal (the paper's table)\n")
-        print("| task (arm) | Kz / Dz (paper) | mean \\|z err\\| [cm] | max \\|z err\\| [cm] | max virtual normal force [N] "
+        print("| task (arm) | Kz / Dz (paper) | mean \\|z err\\| [cm] | max \\|z err\\| [cm] "
+              "| max virtual normal force [N] "
               "| true peak contact normal force [N] | corr(virtual, true) | checks met | "
               f"stiff K={stiff[0]:g}, D={stiff[1]:g} | soft K={soft[0]:g}, D={soft[1]:g} |")
         print("|---|---|---|---|---|---|---|---|---|---|")
@@ -177,7 +179,8 @@ def main(argv=None) -> int:
                     extra.append("-")
                     continue
                 bad = next((f"seed {r['seed']}: {failure(r)}" for r in b if failure(r)), "")
-                extra.append(f"{ok(b)}" + (f": {bad}" if bad else f" (peak {arm_med(b, arm, 'max_contact_force'):.1f} N)"))
+                extra.append(f"{ok(b)}"
+                             + (f": {bad}" if bad else f" (peak {arm_med(b, arm, 'max_contact_force'):.1f} N)"))
             print(f"| {task} ({arm[0].upper()}) | {paper} | {arm_med(rs, arm, 'mean_abs_z_err') * 100:.2f} | "
                   f"{arm_med(rs, arm, 'max_abs_z_err') * 100:.2f} | {arm_med(rs, arm, 'max_virtual_force'):.2f} | "
                   f"{arm_med(rs, arm, 'max_contact_force'):.2f} | {arm_med(rs, arm, 'force_correlation'):.2f} | "
@@ -207,7 +210,8 @@ def main(argv=None) -> int:
                         f"{arm_med(rs, arm, 'max_virtual_force'):.1f}")
                 if condition == "obstacle":
                     on = [r.get('object_peak_forces', {}).get(OBSTACLE) for r in rs]
-                    text += f" (on the obstacle {med(on):.1f}, max {max((v for v in on if v is not None), default=float('nan')):.1f})"
+                    peak = max((v for v in on if v is not None), default=float('nan'))
+                    text += f" (on the obstacle {med(on):.1f}, max {peak:.1f})"
                 n_reflex = sum(bool(r.get("reflex")) for r in rs)
                 if n_reflex:
                     text += f" reflex {n_reflex}/{len(rs)}"
@@ -215,12 +219,14 @@ def main(argv=None) -> int:
             print(f"| {name.removeprefix('g1/')} | {condition} | " + " | ".join(cells) + " |")
     if counts_seen:
         print("\nWilson 95 % intervals of the cells' counts: "
-              + ", ".join(f"{k}/{n} {interval(k, n)}" for k, n in sorted(counts_seen, key=lambda c: (c[1], -c[0]))) + ".")
+              + ", ".join(f"{k}/{n} {interval(k, n)}"
+                          for k, n in sorted(counts_seen, key=lambda c: (c[1], -c[0]))) + ".")
     print("\n| condition | " + " | ".join(SETTINGS) + " |")
     print("|---|" + "---|" * len(SETTINGS))
     for condition in conditions:
         print(f"| {condition} | " + " | ".join(rate(*totals[(s, condition)]) for s in SETTINGS) + " |")
-    print("| all | " + " | ".join(rate(sum(totals[(s, c)][0] for c in conditions), sum(totals[(s, c)][1] for c in conditions))
+    print("| all | " + " | ".join(rate(sum(totals[(s, c)][0] for c in conditions),
+                                      sum(totals[(s, c)][1] for c in conditions))
                                  for s in SETTINGS) + " |")
 
     def paired(a: str, b: str, condition_list) -> str:
@@ -244,7 +250,8 @@ def main(argv=None) -> int:
     print("|---|" + "---|" * len(SETTINGS))
     for condition in conditions:
         print(f"| {condition} | " + " | ".join(
-            f"{med(r.get('timing', {}).get('real_time_factor', r.get('real_time_factor')) for n in names for r in rows_of(n, s, condition)):.2f}"
+            format(med(r.get('timing', {}).get('real_time_factor', r.get('real_time_factor'))
+                       for n in names for r in rows_of(n, s, condition)), ".2f")
             for s in SETTINGS) + " |")
     failures = [(r["scenario"], r["seed"], failure(r)) for r in report["runs"] if r.get("runner_error")]
     for name, seed, why in failures:

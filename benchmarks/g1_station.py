@@ -41,7 +41,8 @@ def main() -> int:
     print(f"plant step {cfg.plant.time_step * 1e3:.0f} ms, camera {cfg.camera.width}x"
           f"{cfg.camera.height} at {cfg.camera.fps:g} Hz, {os.cpu_count()} cores, "
           f"{platform.processor() or platform.machine()}")
-    print(f"| scenario | sim time [s] | wall time [s] (median of {args.repeats}) | real-time factor (median) | min | max "
+    print(f"| scenario | sim time [s] | wall time [s] (median of {args.repeats}) "
+          f"| real-time factor (median) | min | max "
           f"| outcome checks met |")
     print("|---|---|---|---|---|---|---|")
     for name in args.scenarios or list_scenarios():

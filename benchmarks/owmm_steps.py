@@ -279,7 +279,8 @@ def table(metrics: dict) -> str:
 def main(argv=None, *, policy=None) -> int:
     """The command; `policy` (an object with `decide`) replaces the one --agent names (tests)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", nargs="+", required=True, metavar="DIR", help="held-out datasets of `app.py dataset fetch`")
+    ap.add_argument("--data", nargs="+", required=True, metavar="DIR",
+                    help="held-out datasets of `app.py dataset fetch`")
     ap.add_argument("--agent", default="embedded", help="the agent spec (default %(default)s)")
     ap.add_argument("--limit", type=int, default=None, help="score at most this many samples")
     ap.add_argument("--perturb", default="none", choices=PERTURBATIONS,
@@ -309,8 +310,10 @@ def main(argv=None, *, policy=None) -> int:
     md = table(metrics)
     wrong = wrong_decisions(records)
     report = {"agent": agent_name(policy), "agent_spec": args.agent,
-              "data": [{k: m.get(k) for k in ("dir", "split", "episodes", "decisions", "generator")} for m in manifests],
-              "limit": args.limit, "perturb": args.perturb, "skipped_invalid_gold": skipped, "iou_threshold": IOU_THRESHOLD,
+              "data": [{k: m.get(k) for k in ("dir", "split", "episodes", "decisions", "generator")}
+                       for m in manifests],
+              "limit": args.limit, "perturb": args.perturb, "skipped_invalid_gold": skipped,
+              "iou_threshold": IOU_THRESHOLD,
               "camera_size": list(CAMERA_SIZE), "wall_seconds": round(wall, 2), "metrics": metrics,
               "reference": REFERENCE, "table": md, "wrong_decisions": wrong, "agent_unavailable": unavailable,
               "samples": samples}

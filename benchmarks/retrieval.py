@@ -131,7 +131,8 @@ def score(pairs) -> dict:
         # Per in-scope query, in row order (for paired comparisons of two modes on the same queries).
         "in_scope_flags": {"top1": [right(r, x, lambda x: (x.impedance_stage.top.id, x.gripper_stage.top.id))
                                     for r, x in ins],
-                           "answered_correctly": [not x.abstained and right(r, x, lambda x: (x.impedance.id, x.gripper.id))
+                           "answered_correctly": [not x.abstained
+                                                  and right(r, x, lambda x: (x.impedance.id, x.gripper.id))
                                                   for r, x in ins]},
         "oos_rejected_by_kind_counts": {k: [sum(x.abstained for x in v), len(v)] for k, v in by_kind.items() if v},
         "in_scope": len(ins), "out_of_scope": len(oos),
@@ -160,8 +161,10 @@ def evaluate(retriever: Retriever, rows, mode: str, styles) -> dict:
 
 def style_table(res: dict, styles, title: str) -> str:
     out = [title, "",
-           ("| style | mode | in-scope / out-of-scope | top-1 (no abstention) | answered correctly | abstained in-scope "
-            "| accepted but wrong, in-scope (of accepted) | accepted but wrong, all (of accepted; one-sided 95 % bound) "
+           ("| style | mode | in-scope / out-of-scope | top-1 (no abstention) | answered correctly "
+            "| abstained in-scope "
+            "| accepted but wrong, in-scope (of accepted) "
+            "| accepted but wrong, all (of accepted; one-sided 95 % bound) "
             "| out-of-scope rejected |"),
            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for style in list(styles) + ["all"]:
@@ -268,7 +271,8 @@ def ceiling_table(rows: list[dict]) -> str:
         fit = (f"{c['accepted_wrong']}/{c['accepted']}, <= {100 * c['accepted_wrong_upper_bound']:.1f} % "
                f"({'certified' if c['certified'] else 'not certified'})")
         for name, v in r["scored"].items():
-            out.append(f"| {' + '.join(r['fitted_on'])} | {fit} | {name if name != 'all' else 'the same (in-sample)'} | "
+            out.append(f"| {' + '.join(r['fitted_on'])} | {fit} "
+                       f"| {name if name != 'all' else 'the same (in-sample)'} | "
                        f"{cell(v, 'abstained_in_scope')} | {cell(v, 'accepted_wrong_all')}; {wrong_bound(v)} | "
                        f"{cell(v, 'oos_rejected')} |")
     return "\n".join(out)
@@ -327,7 +331,8 @@ def latency(retriever: Retriever, rows) -> dict:
 
 def latency_table(lat: dict) -> str:
     rows = [
-        (f"FAISS search + merge per entry after embedding, both stages (flat, {lat['vectors'][0]} + {lat['vectors'][1]} "
+        (f"FAISS search + merge per entry after embedding, both stages "
+         f"(flat, {lat['vectors'][0]} + {lat['vectors'][1]} "
          f"vectors, {lat['rows_fetched'][0]} + {lat['rows_fetched'][1]} rows fetched)", lat["search_both_stages_ms"],
          "<= 1 ms p99"),
         (f"embedding, a label (median {lat['label_chars_median']:.0f} chars)", lat["embed_label_ms"], "<= 10 ms p50"),
