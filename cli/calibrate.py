@@ -59,7 +59,8 @@ def cmd_calibrate(args) -> int:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("calibrate", help="sweep K, D in simulation (on eval's runner); write the winner to the database")
+    p = subparsers.add_parser("calibrate",
+                              help="sweep K, D in simulation (on eval's runner); write the winner to the database")
     p.add_argument("name", help="a G1 scenario (its ground-truth entry is swept)")
     p.add_argument("--k-scales", default="0.5,1,2", help="multipliers of the entry's K (default %(default)s)")
     p.add_argument("--d-scales", default="0.5,1,2", help="multipliers of the entry's D (default %(default)s)")
@@ -68,7 +69,8 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=1, help="parallel workers (default %(default)s)")
     p.add_argument("--ray", metavar="ADDRESS|local", help="run on Ray (see `eval`)")
     p.add_argument("--resume", action="store_true", help="skip the runs already in --report")
-    p.add_argument("--report", metavar="FILE.json", help="the runs (eval report; default out/calibration/NAME_runs.json)")
+    p.add_argument("--report", metavar="FILE.json",
+                   help="the runs (eval report; default out/calibration/NAME_runs.json)")
     p.add_argument("--out", metavar="FILE.json", help="the ranked settings (default out/calibration/NAME.json)")
     p.add_argument("--database", metavar="FILE.json", help="impedance database (default databases/impedance.json)")
     p.add_argument("--write-database", action="store_true",

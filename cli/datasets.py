@@ -26,7 +26,8 @@ FETCH_DEFAULTS = {"split": "train", "offset": 0, "workers": 2, "scenario": "pick
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("dataset", help="training data: G1 head-camera renders (default) or Fetch decisions",
-                              description=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
+                              description=__doc__.split("\n\n")[1],
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("robot", nargs="?", default="g1", metavar="{g1,fetch}", help="whose data (default g1)")
     p.add_argument("--out", required=True, metavar="DIR")
     g = p.add_argument_group("g1")

@@ -85,7 +85,9 @@ def register(subparsers) -> None:
     p.add_argument("--seeds", required=True, help="A:B (B excluded), A,B,C, N, or SPLIT:N for Fetch splits")
     p.add_argument("--out", required=True, metavar="REPORT.json", help="the report (rewritten after every run)")
     p.add_argument("--workers", type=int, default=1, help="parallel workers (default %(default)s: this process)")
-    p.add_argument("--ray", metavar="ADDRESS|local", help="run on Ray: `local` starts one here, an address joins a cluster")
-    p.add_argument("--resume", action="store_true", help="skip the results already in --out (rows with a runner_error run again)")
+    p.add_argument("--ray", metavar="ADDRESS|local",
+                   help="run on Ray: `local` starts one here, an address joins a cluster")
+    p.add_argument("--resume", action="store_true",
+                   help="skip the results already in --out (rows with a runner_error run again)")
     add_robot_options(p)
     p.set_defaults(func=cmd_eval)

@@ -61,7 +61,8 @@ def _register_train_agent(subparsers) -> None:
     p.add_argument("--threads", type=int, default=2, help="torch threads (at most 2 on this machine)")
     p.add_argument("--out", metavar="FILE", help="weights file (default models/fetch/owmm_embedded.safetensors)")
     p.add_argument("--card", metavar="FILE", help="model card (default models/fetch/OWMM_MODEL_CARD.md)")
-    p.add_argument("--max-hours", type=float, metavar="H", help="stop training after this long (then evaluate and write)")
+    p.add_argument("--max-hours", type=float, metavar="H",
+                   help="stop training after this long (then evaluate and write)")
     p.set_defaults(func=cmd_train_agent)
 
 

@@ -27,7 +27,8 @@ class Option:
 
 G1_OPTIONS = (
     Option("--duration", "duration", dict(type=float, metavar="S", help="simulated seconds (default: the scenario's)")),
-    Option("--label", "label", dict(metavar="TEXT", help="pin the task label (skips perception; retrieval still runs)")),
+    Option("--label", "label", dict(metavar="TEXT",
+                                    help="pin the task label (skips perception; retrieval still runs)")),
     Option("--pin-label", "pin_label", dict(action="store_true",
                                             help="pin the scenario's ground-truth label (evaluate control alone)")),
     Option("--vlm", "vlm", dict(metavar="embedded|hf:DIR",

@@ -63,7 +63,8 @@ def run_g1(spec, record: str | None) -> int:
     tracking = " ".join(f"{side} mean {v['mean_error'] * 100:.1f} cm / max {v['max_error'] * 100:.1f} cm"
                         for side, v in s["tracking"].items())
     if "success" in s:
-        failed = [f"{c['kind']} {c.get('object') or c.get('arm')}: {c['reason']}" for c in s["outcomes"] if not c["passed"]]
+        failed = [f"{c['kind']} {c.get('object') or c.get('arm')}: {c['reason']}"
+                  for c in s["outcomes"] if not c["passed"]]
         print(f"success: {s['success']}" + (f" ({'; '.join(failed)})" if failed else ""))
     cp = s.get("control_parameters")
     if cp:

@@ -159,7 +159,8 @@ def ray_version() -> str:
     try:
         import ray
     except ImportError:
-        raise UserError("--ray: Ray is not installed (the project's cluster extra): pip install -e '.[cluster]'") from None
+        raise UserError("--ray: Ray is not installed (the project's cluster extra): "
+                        "pip install -e '.[cluster]'") from None
     return ray.__version__
 
 
@@ -213,7 +214,8 @@ def _run_ray(worker, specs, on_row, *, workers: int, address: str, level: int):
 
     # The workers import what the driver imports: its own source folders (the repository,
     # a test's folder), not its installed packages (a cluster's machines have their own).
-    paths = [p for p in sys.path if p and Path(p).is_dir() and not Path(p).resolve().is_relative_to(Path(sys.prefix).resolve())
+    paths = [p for p in sys.path if p and Path(p).is_dir()
+             and not Path(p).resolve().is_relative_to(Path(sys.prefix).resolve())
              and not Path(p).resolve().is_relative_to(Path(sys.base_prefix).resolve())]
     env = {**thread_env(workers), "PYTHONPATH": os.pathsep.join(dict.fromkeys(paths)),
            **{k: os.environ[k] for k in (TEST_KILL_KEY, TEST_KILL_ONCE) if k in os.environ}}

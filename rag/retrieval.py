@@ -376,7 +376,8 @@ class Retriever:
             gains = result.impedance.arms.get(name)
             if gains is None:
                 arms[name] = fallback
-                notes.append(f"{name} arm inactive: most compliant gains (from {self.fallback_gains.origin}), gripper open")
+                notes.append(f"{name} arm inactive: most compliant gains (from {self.fallback_gains.origin}), "
+                             "gripper open")
                 continue
             angle = result.gripper.angle.get(name)
             if angle is None:

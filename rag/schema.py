@@ -303,7 +303,8 @@ def _phrase(x: Any, *, where: str, field: str) -> str:
     if any(ord(c) < 32 or ord(c) == 127 for c in text):
         raise error(where, field, "must be one line of text (no newlines or control characters)")
     if len(text) > MAX_PHRASE_CHARS:
-        raise error(where, field, f"is {len(text)} characters; at most {MAX_PHRASE_CHARS} (a phrasing, not a paragraph)")
+        raise error(where, field,
+                    f"is {len(text)} characters; at most {MAX_PHRASE_CHARS} (a phrasing, not a paragraph)")
     return " ".join(text.split())
 
 

@@ -92,7 +92,8 @@ class KinematicRenderer:
         plant = self.world.plant
         self._plant_context = plant.CreateDefaultContext()
         self._input = self.world.diagram.GetInputPort("world_state")
-        self._ports = {k: self.world.diagram.GetOutputPort(f"head_camera_{k}_image") for k in ("color", "depth", "label")}
+        self._ports = {k: self.world.diagram.GetOutputPort(f"head_camera_{k}_image")
+                       for k in ("color", "depth", "label")}
         self._target = self.world.object_bodies[episode.target]
         # The target's initial pose (the plant's default) and the robot at the start.
         self.X_WO0 = plant.GetFreeBodyPose(self._plant_context, self._target)

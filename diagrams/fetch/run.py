@@ -2,8 +2,8 @@
 renders the pose graph with the station), simulates until the episode monitor ends it, and
 writes summary.json, steps.jsonl, frames/, ego/ and (when recording) recording.html, also
 when the run fails part-way or is interrupted (Ctrl-C, SIGTERM; summary `status`). JSON goes
-through common/jsonio.py (valid JSON: non-finite numbers become null). Results are read from the diagram's exported output ports
-(`flags`, `status`, `action`).
+through common/jsonio.py (valid JSON: non-finite numbers become null). Results are read from
+the diagram's exported output ports (`flags`, `status`, `action`).
 
 `example_diagram()` is the built diagram of fetch/quick with the expert (for drawing it).
 """
@@ -172,7 +172,8 @@ def run_episode(*, episode: Episode, scenario: FetchScenario, policy=None, out_d
                 "decisions": replies,
                 # the policy's decide alone (moved under timing by app.py eval)
                 "seconds_per_decision": round(decide_total / replies, 4) if replies else None,
-                "done_reason": flags.done_reason or ({"ok": "time limit", "interrupted": "interrupted"}.get(status, "error")),
+                "done_reason": (flags.done_reason
+                                or {"ok": "time limit", "interrupted": "interrupted"}.get(status, "error")),
                 "object_final": [round(v, 4) for _, v in flags.extra],
                 "history": list(ep_status.history),
             })

@@ -171,7 +171,8 @@ def add_objects(plant, objects, *, hydroelastic: set[str] = frozenset(), collisi
                 AddContactMaterial(dissipation=5.0, friction=OBJECT_FRICTION, properties=foot)
                 radius, centres = feet(o)
                 for k, p_BF in enumerate(centres):
-                    plant.RegisterCollisionGeometry(body, RigidTransform(p_BF), Sphere(radius), f"{o.body}_foot_{k}", foot)
+                    plant.RegisterCollisionGeometry(body, RigidTransform(p_BF), Sphere(radius),
+                                                    f"{o.body}_foot_{k}", foot)
         plant.RegisterVisualGeometry(body, RigidTransform(), shape, o.body, [*o.rgb, 1])
         bodies[o.body] = body
     return bodies

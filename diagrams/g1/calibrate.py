@@ -129,7 +129,8 @@ def rank(results: list[dict]) -> list[dict]:
         return ordered
     top = [e for e in ordered if e["success_rate"] == ordered[0]["success_rate"]]
     gentlest = _nan_last(top[0]["max_contact_force"])
-    near = [e for e in top if _nan_last(e["max_contact_force"]) <= gentlest * (1 + FORCE_TOLERANCE[0]) + FORCE_TOLERANCE[1]]
+    near = [e for e in top
+            if _nan_last(e["max_contact_force"]) <= gentlest * (1 + FORCE_TOLERANCE[0]) + FORCE_TOLERANCE[1]]
     best = min(near, key=lambda e: (distance(e), _nan_last(e["max_contact_force"]), _nan_last(e["mean_abs_z_err"])))
     return [best] + [e for e in ordered if e is not best]
 

@@ -128,7 +128,8 @@ def write_plots(record_dir: Path, scenario, cols, rows) -> None:
     c = {name: rows[:, i] for i, name in enumerate(cols)}
     arms = active_arms(scenario) or ["right"]
     for fname, series, ylabel in (
-        ("z_tracking.png", (("des_z", "desired"), ("cmd_z", "compliant (impedance)"), ("act_z", "measured")), "hand z [m]"),
+        ("z_tracking.png", (("des_z", "desired"), ("cmd_z", "compliant (impedance)"), ("act_z", "measured")),
+         "hand z [m]"),
         ("forces.png", (("f_virtual_z", "virtual K e + D ė"), ("f_est_z", "estimated (momentum observer)"),
                         ("f_hand_z", "true contact (plant)"),
                         ("f_hand_peak", "true contact |z|, peak at the plant step since the last sample")),

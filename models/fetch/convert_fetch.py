@@ -271,7 +271,8 @@ def build_urdf(src: Path | None = None, out_dir: Path = GENERATED) -> str:
                     length = hi[2] - 0.02
                     collisions += (f'    <collision name="{name}_collision">\n'
                                    f'      <origin xyz="0 0 {0.02 + length / 2:.6g}" rpy="0 0 0"/>\n'
-                                   f'      <geometry><cylinder radius="{radius:.6g}" length="{length:.6g}"/></geometry>\n'
+                                   f'      <geometry><cylinder radius="{radius:.6g}" '
+                                   f'length="{length:.6g}"/></geometry>\n'
                                    f'    </collision>\n')
                 else:
                     c = 0.5 * (lo + hi)

@@ -154,7 +154,8 @@ class FetchKinematics:
         prog.AddQuadraticErrorCost(W, seed, q)
         best = None
         for attempt in range(3):
-            guess = seed if attempt == 0 else seed + np.random.default_rng(attempt).normal(0, 0.3, seed.size) * np.diag(W).clip(0, 1)
+            guess = (seed if attempt == 0
+                     else seed + np.random.default_rng(attempt).normal(0, 0.3, seed.size) * np.diag(W).clip(0, 1))
             r = Solve(prog, guess)
             if r.is_success():
                 sol = r.GetSolution(q)

@@ -110,8 +110,9 @@ def check_outcome(check, columns, rows) -> dict:
                 held = True
                 break
         best = float(rise.max())
-        reason = "" if held else (f"dropped or never lifted: best rise {best * 100:.1f} cm < {check.height * 100:.0f} cm"
-                                  if best < check.height else f"slipped: not held {check.hold} s within {check.max_slip * 100:.0f} cm")
+        reason = "" if held else (
+            f"dropped or never lifted: best rise {best * 100:.1f} cm < {check.height * 100:.0f} cm"
+            if best < check.height else f"slipped: not held {check.hold} s within {check.max_slip * 100:.0f} cm")
         result.update(passed=held, value=best, reason=reason)
     else:
         raise ValueError(f"unknown outcome kind {check.kind!r}")

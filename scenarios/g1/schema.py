@@ -349,7 +349,8 @@ def waypoint_positions(scenario: Scenario, *, object_offsets: dict, posture: dic
         if plant.HasJointNamed(joint):
             q[plant.GetJointByName(joint).position_start()] = angle
     plant.SetPositions(context, q)
-    hands = {f"{side}_hand": plant.GetFrameByName(f"{side}_hand").CalcPoseInWorld(context) for side in ("left", "right")}
+    hands = {f"{side}_hand": plant.GetFrameByName(f"{side}_hand").CalcPoseInWorld(context)
+             for side in ("left", "right")}
     X_WT = RigidTransform(cfg.table_xyz)
     X_WO = {}
     for o in scenario.objects:
@@ -437,7 +438,8 @@ def validate(s: Scenario, path: Path) -> None:
             if len(w.xyz) != 3 or len(w.rpy) != 3:
                 raise UserError(f"{where}: {side}.waypoints[{i}]: xyz and rpy need 3 numbers")
             if w.relative_to not in frames - {"left_hand", "right_hand"} and w.relative_to not in names:
-                raise UserError(f"{where}: {side}.waypoints[{i}].relative_to: {w.relative_to!r} is not a frame or object")
+                raise UserError(f"{where}: {side}.waypoints[{i}].relative_to: {w.relative_to!r} "
+                                "is not a frame or object")
     for i, c in enumerate(s.outcomes):
         if c.kind not in OUTCOME_KINDS:
             raise UserError(f"{where}: outcomes[{i}].kind: {c.kind!r} not in {list(OUTCOME_KINDS)}")
