@@ -59,7 +59,8 @@ def build_net(arch: dict = ARCH):
             w1, w2, w4 = widths
 
             def block(cin, cout, stride, k=3):
-                return [nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)]
+                return [nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), nn.BatchNorm2d(cout),
+                        nn.ReLU(inplace=True)]
 
             self.encoder = nn.Sequential(
                 # Patchify stem: 4 x 4 pixels -> one cell (160 x 120 -> 40 x 30).

@@ -347,7 +347,8 @@ one-cycle LR max {init.get('lr', '?')}; the data above), fine-tuned on the direc
 (recipes: {', '.join(f'`{d}`: `{r}`' for d, r in meta['recipes'].items())}; `hard_cases` in
 `vlm/g1/compose.py` says what it oversamples). Held-out tree accuracy of the starting weights on
 this card's validation split: {pct(iv)}."""
-        init_row = f"\n| train (the starting weights) | {ranges(init.get('train_seeds', []))} | {init.get('n_train', '?')} |"
+        init_row = (f"\n| train (the starting weights) | {ranges(init.get('train_seeds', []))} "
+                    f"| {init.get('n_train', '?')} |")
         init_cmd = f" --init {init['file']} --lr {meta['lr']}"
         init_note = "(the starting weights themselves are re-created as their own card says)\n"
     else:
@@ -405,7 +406,8 @@ colour patchworks; every answer "no").{fine_tune}
 
 Directories: {', '.join(f'`{d}`' for d in tr['dirs'])} (train), {', '.join(f'`{d}`' for d in va['dirs'])} (val).
 
-**{'Fine-tuning' if init else 'Training'}**: {meta['epochs']} epochs, batch {meta['batch']} (+ {SYNTHETIC_PER_BATCH} synthetic), Adam,
+**{'Fine-tuning' if init else 'Training'}**: {meta['epochs']} epochs, batch {meta['batch']} \
+(+ {SYNTHETIC_PER_BATCH} synthetic), Adam,
 one-cycle LR max {meta['lr']}, seed {meta['seed']}, deterministic torch algorithms, {meta['threads']} CPU
 threads ({meta['cpu']}, torch {meta['torch']}); **{meta['train_seconds'] / 60:.1f} min** of training
 (rendering the data not included). Best epoch by held-out tree accuracy: {meta['best_epoch']}.
@@ -421,7 +423,8 @@ Validation accuracy per epoch: {hist}.
 | no task in view (must end in `unknown`) | {pct(v['no_task'])} |
 {fams}
 | synthetic no-scene images | {pct(v['synthetic'])} |
-| with the calibrated threshold {meta['min_confidence']} (abstaining counts as `unknown`) | {100 * v['calibration']['accuracy']:.2f} % |
+| with the calibrated threshold {meta['min_confidence']} (abstaining counts as `unknown`) \
+| {100 * v['calibration']['accuracy']:.2f} % |
 
 Per question (answer right, every image):
 

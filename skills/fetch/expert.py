@@ -70,7 +70,8 @@ class ExpertPolicy:
     # -- boxes ----------------------------------------------------------------------------
     def _spot_box(self, label, depth, X_WC):
         u, v, z = project(self._K, X_WC, self._spot)
-        if not (np.isfinite(u) and SPOT_HALF <= u < self._K.width - SPOT_HALF and SPOT_HALF <= v < self._K.height - SPOT_HALF):
+        if not (np.isfinite(u) and SPOT_HALF <= u < self._K.width - SPOT_HALF
+                and SPOT_HALF <= v < self._K.height - SPOT_HALF):
             return None
         iu, iv = int(round(u)), int(round(v))
         if label[iv, iu] != self._goal_label or abs(depth[iv, iu] - z) > 0.05:
@@ -98,7 +99,8 @@ class ExpertPolicy:
             retry = self._last_failed(status, "pick")
             if ego_box is not None and dist <= REACH and not retry:
                 return self._reply("pick", ego_box,
-                                   f"I am close to the {n['rec']} and the {n['obj']} is in my view within reach of my arm, so I pick it up.",
+                                   f"I am close to the {n['rec']} and the {n['obj']} is in my view "
+                                   "within reach of my arm, so I pick it up.",
                                    f"I reached the {n['rec']} and picked up the {n['obj']}.")
             frame = g.frame(status.reference_frame) if status.reference_frame else None
             if frame is not None and frame.index == k:
@@ -106,7 +108,8 @@ class ExpertPolicy:
                 if box is None:
                     box = self._spot_or_furniture_box(frame, self._ep.start_receptacle)
                 return self._reply("nav_to_point", box,
-                                   f"Image-{k} shows the {n['rec']} with the {n['obj']}; I navigate to the marked point.",
+                                   f"Image-{k} shows the {n['rec']} with the {n['obj']}; "
+                                   "I navigate to the marked point.",
                                    f"I am on my way to the {n['rec']} to pick up the {n['obj']}.")
             if ego_box is not None:
                 return self._reply("nav_to_point", ego_box,

@@ -134,7 +134,8 @@ class KinematicFetch:
 
     def base(self) -> tuple[float, float, float]:
         qi = self._qi
-        return (float(self.q[qi["base_x_joint"]]), float(self.q[qi["base_y_joint"]]), float(self.q[qi["base_yaw_joint"]]))
+        return (float(self.q[qi["base_x_joint"]]), float(self.q[qi["base_y_joint"]]),
+                float(self.q[qi["base_yaw_joint"]]))
 
     # -- actions --------------------------------------------------------------------------
     def _finish(self, seq: int, text: str, key: tuple, result: ActionResult, **changes) -> DispatchStatus:

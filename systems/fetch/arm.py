@@ -1,8 +1,9 @@
 """FetchArm: the pick / place phase sequencer for the Fetch arm (a LeafSystem).
 
 When a new ArmCommand arrives it plans the phases (skills/fetch/arm.py: solve_arm_command,
-the IK search over yaws and pre-pose heights, then plan_pick / plan_place) and then, phase by phase, moves the torso + arm in joint space
-between postures or the tool in straight Cartesian lines through
+the IK search over yaws and pre-pose heights, then plan_pick / plan_place) and then, phase by
+phase, moves the torso + arm in joint space between postures or the tool in straight Cartesian
+lines through
 differential IK (systems/fetch/tool_ik.py: approach, descend, lift), and commands the fingers.
 
 The top-down tool turns to the commanded grasp yaw (perception: across a box's short side),
@@ -54,7 +55,8 @@ class FetchArm(LeafSystem):
         - state
 
     `command` is an ArmCommand; `robot_state` the Fetch state [q; v]; `ik_positions` the
-    differential IK integrator's joint positions (the control plant's q, JOINTS order). `X_WE_desired` and `use_robot_state` drive the integrator
+    differential IK integrator's joint positions (the control plant's q, JOINTS order).
+    `X_WE_desired` and `use_robot_state` drive the integrator
     (tool frame `grip_frame` in the world); `arm_desired` is torso + 7 arm joint targets (8),
     `gripper_desired` the two finger targets. IK for the pre-grasp posture runs in the event
     that accepts a command; outputs read state, time and (in Cartesian phases) the integrator.

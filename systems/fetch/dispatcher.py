@@ -146,7 +146,8 @@ class ActionDispatcher(LeafSystem):
     # -- starting an action ---------------------------------------------------------------
     def _finish(self, state, status: DispatchStatus, action_seq: int, text: str, key: tuple, result: ActionResult,
                 **changes):
-        state.get_mutable_abstract_state(self._status).set_value(status.finished(action_seq, text, key, result, **changes))
+        state.get_mutable_abstract_state(self._status).set_value(
+            status.finished(action_seq, text, key, result, **changes))
         state.get_mutable_abstract_state(self._active).set_value(_Active())
 
     def _base_xy(self, context) -> tuple[float, float]:

@@ -120,7 +120,8 @@ class EpisodeMonitor(LeafSystem):
         keys = status.keys
         if not dead and repeated_action(keys, self._repeats):
             dead, reason = True, repeated_action(keys, self._repeats)
-        if not dead and not status.busy and status.seq == steps and no_progress(steps, last_progress, self._no_progress):
+        if (not dead and not status.busy and status.seq == steps
+                and no_progress(steps, last_progress, self._no_progress)):
             dead, reason = True, no_progress(steps, last_progress, self._no_progress)
         if status.placed and placed_at < 0:
             placed_at = time

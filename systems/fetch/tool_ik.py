@@ -57,7 +57,8 @@ class FetchToolIk(LeafSystem):
     def __init__(self, *, plant, frame_E, period: float, params: DifferentialInverseKinematicsParameters):
         super().__init__()
         if abs(params.get_time_step() - period) > 1e-12:
-            raise ValueError(f"FetchToolIk: the parameters' time step {params.get_time_step()} is not the period {period}")
+            raise ValueError(f"FetchToolIk: the parameters' time step {params.get_time_step()} "
+                             f"is not the period {period}")
         self._plant, self._frame_E, self._params, self._period = plant, frame_E, params, period
         # Scratch context of the control plant: every solve sets its positions first (its
         # velocities stay zero, as in Drake's integrator), so it carries nothing between

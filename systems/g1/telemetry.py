@@ -106,7 +106,8 @@ class Telemetry(LeafSystem):
             self._columns += [f"{side}_f_hand_{a}" for a in "xyz"] + [f"{side}_finger", f"{side}_f_hand_peak"]
             self._columns += [f"{side}_f_virtual_{a}" for a in "xyz"] + [f"{side}_f_est_{a}" for a in "xyz"]
         for name in self._objects:
-            self._columns += [f"{name}_force", f"{name}_force_peak", f"{name}_x", f"{name}_y", f"{name}_z", f"{name}_tilt"]
+            self._columns += [f"{name}_force", f"{name}_force_peak", f"{name}_x", f"{name}_y", f"{name}_z",
+                              f"{name}_tilt"]
 
         self._poses = self.DeclareAbstractInputPort("body_poses", Value([RigidTransform()]))
         self._contacts = self.DeclareAbstractInputPort("contact_results", Value(ContactResults()))

@@ -5,8 +5,9 @@ writes OWMM-Agent's JSON reply.
     nine images 160 x 120 (agent_image) ─► ONE shared CNN (4 x 4 patch stem, two stride-2
         stages, widths 32-64-96, BatchNorm) ─► F2 (64 x 15 x 20) and F3 (96 x 8 x 10) per image
     MiniLM (frozen, 384-d, cached per string) of: the instruction, the history line
-        (Observation.history_text(), boxes and metric numbers replaced by words), the object phrase and the current target receptacle
-        (parsed from the instruction; the goal once the robot holds the object)
+        (Observation.history_text(), boxes and metric numbers replaced by words), the object phrase
+        and the current target receptacle (parsed from the instruction; the goal once the robot
+        holds the object)
         ‖ 9 history features of the outcomes (vlm/fetch/actions.read_line) ─► MLP ─► t (128)
     action head:  t-conditioned attention pooling of the ego view's F3 ‖ t ‖ features ─► 4 logits
     frame head:   the same pooling (own weights) on each scene frame's F3 ‖ t ─► one score per

@@ -330,7 +330,8 @@ def _parse_box(info, raw) -> tuple[float, float, float, float] | ParseError:
         if any(v == "nan" for v in values):
             return _error("non_finite", "box coordinates must be finite numbers", raw)
     else:
-        return _error("wrong_type", f"box must be a '<box>[[...]]</box>' string or a list, got {type(info).__name__}", raw)
+        return _error("wrong_type",
+                      f"box must be a '<box>[[...]]</box>' string or a list, got {type(info).__name__}", raw)
     if len(values) != 4:
         return _error("bad_box", f"box needs 4 coordinates, got {len(values)}", raw)
     if any(v < 0 or v > BOX_MAX for v in values):

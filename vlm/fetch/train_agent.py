@@ -77,7 +77,8 @@ def load_data(dirs) -> dict:
         d = Path(d)
         m = read_manifest(d)
         if list(m.get("image_size", [])) != list(IMAGE_SIZE):
-            raise UserError(f"{d / 'manifest.json'}: image_size {m.get('image_size')} is not the agent's {list(IMAGE_SIZE)}")
+            raise UserError(f"{d / 'manifest.json'}: image_size {m.get('image_size')} "
+                            f"is not the agent's {list(IMAGE_SIZE)}")
         manifests.append({"dir": str(d), "episodes": m.get("episodes"), "decisions": m.get("decisions"),
                           "split": m.get("split"), "generator": m.get("generator", {})})
         for shard in iter_shards(d):
@@ -378,8 +379,9 @@ def agent_check(net, data: dict, max_episodes: int = 20) -> dict:
     torch.set_num_threads(threads)
     n = len(rows)
     every = first + ms
-    return {"n": n, "episodes": len(episodes), "parse_ok": parsed_ok / max(1, n), "action_accuracy": action_ok / max(1, n),
-            "decision_accuracy": ok / max(1, n), "ms_median": float(np.median(every)), "ms_p90": float(np.percentile(every, 90)),
+    return {"n": n, "episodes": len(episodes), "parse_ok": parsed_ok / max(1, n),
+            "action_accuracy": action_ok / max(1, n), "decision_accuracy": ok / max(1, n),
+            "ms_median": float(np.median(every)), "ms_p90": float(np.percentile(every, 90)),
             "ms_max": float(np.max(every)), "ms_first_of_episode": float(np.median(first))}
 
 
@@ -494,12 +496,14 @@ def write_card(path: Path, weights: Path, meta: dict) -> None:
         return "n/a" if x is None else f"{100 * x:.1f} %"
 
     def split_row(name, p):
-        return (f"| {name} | {', '.join(f'`{d}`' for d in p['dirs'])} | seeds {p['seed_range'][0]} .. {p['seed_range'][1]} "
+        return (f"| {name} | {', '.join(f'`{d}`' for d in p['dirs'])} "
+                f"| seeds {p['seed_range'][0]} .. {p['seed_range'][1]} "
                 f"| {p['episodes']} | {p['decisions']} | {', '.join(f'{a} {n}' for a, n in p['actions'].items())} |")
 
     per_action = "\n".join(f"| {a} | {m['n']} | {pct(m['accuracy'])} | {_f(m.get('box_iou'))} |"
                            for a, m in v["per_action"].items())
-    hist = "\n".join(f"| {h['epoch']} | {h['train_loss']['total']:.3f} | {h['val_loss'].get('total', float('nan')):.3f} "
+    hist = "\n".join(f"| {h['epoch']} | {h['train_loss']['total']:.3f} "
+                     f"| {h['val_loss'].get('total', float('nan')):.3f} "
                      f"| {pct(h['val_action'])} | {pct(h['val_frame'])} | {_f(h['val_iou'])} | "
                      f"{_f(h['val_centre_error'], 0)} | {pct(h['val_decision'])} |" for h in meta["history"])
     holdout = (f"the last {meta['holdout']:.0%} of the training directories' episodes by seed" if meta["holdout"]
@@ -530,7 +534,8 @@ the retrieved frame for a nav_to_point after search_scene_frame, else the head v
 
 Held-out split: {holdout}.
 
-**Training**: {meta['epochs_run']} of {meta['epochs']} epochs{' (stopped by --max-hours)' if meta['stopped_early'] else ''},
+**Training**: {meta['epochs_run']} of {meta['epochs']} epochs\
+{' (stopped by --max-hours)' if meta['stopped_early'] else ''},
 batch {meta['batch']}, Adam, one-cycle LR max {meta['lr']}, seed {meta['seed']}, deterministic torch algorithms,
 {meta['threads']} CPU threads ({meta['cpu']}, torch {meta['torch']}); {meta['train_seconds'] / 60:.1f} min.
 Best epoch by held-out decision accuracy: {meta['best_epoch']}.{reproduce}

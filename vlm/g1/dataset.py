@@ -93,7 +93,8 @@ def generate(*, n: int, seed: int, out: Path, recipe: str = "in_distribution", f
     t_render = time.perf_counter() - t1
     manifest = {"n": n, "first_seed": seed, "last_seed": seed + n - 1, "split": split_of(seed),
                 "recipe": recipe, "image_scale": image_scale,
-                "image_size": [renderer.info.width(), renderer.info.height()], "scenes": SCENES, "questions": tree.questions,
+                "image_size": [renderer.info.width(), renderer.info.height()], "scenes": SCENES,
+                "questions": tree.questions,
                 "nodes": list(tree.nodes), "renderer_build_s": round(t_build, 2),
                 "render_s_per_image": round(t_render / max(n, 1), 4)}
     write_json(out / "manifest.json", manifest)
