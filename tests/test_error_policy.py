@@ -65,7 +65,8 @@ def test_unexpected_exception_prints_one_line_and_writes_the_traceback_to_a_log_
     assert "second line of the message" in text
 
 
-def test_unexpected_exception_in_a_recorded_run_puts_the_traceback_in_the_record_dir(monkeypatch, capsys, tmp_path, log_dir):
+def test_unexpected_exception_in_a_recorded_run_puts_the_traceback_in_the_record_dir(monkeypatch, capsys, tmp_path,
+                                                                                      log_dir):
     import cli.scenarios
 
     def broken_run(args):

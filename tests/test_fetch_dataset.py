@@ -92,7 +92,8 @@ def test_outcome_and_history_lines_have_the_dispatchers_form(episode0, kin):
     depth = ImageDepth32F(K.width, K.height)
     depth.mutable_data[:, :, 0] = r.decisions[0].depth
     x = np.concatenate([start_positions(kin, r.episode.start_pose), np.zeros(kin.plant.num_velocities())])
-    for port, value in (("depth_image", depth), ("robot_state", x), ("nav_state", NavState()), ("arm_state", ArmState())):
+    for port, value in (("depth_image", depth), ("robot_state", x), ("nav_state", NavState()),
+                        ("arm_state", ArmState())):
         system.GetInputPort(port).FixValue(context, value)
     simulator = Simulator(system, context)
     first, second = r.decisions[0], r.decisions[1]
@@ -140,7 +141,8 @@ def test_the_render_world_renders_the_stations_scene_frames(episode0, scenario):
     grid = OccupancyGrid(home=ep.home)
     specs = sample_frame_specs(ep, grid, choose_place_spot(ep, grid))
     specs = [s for s in specs if s.kind == "start_receptacle"] + [s for s in specs if s.kind == "random"][:1]
-    station = render_pose_graph(build_fetch_station(episode=ep, scenario=scenario), specs, kinematics=shared_kinematics())
+    station = render_pose_graph(build_fetch_station(episode=ep, scenario=scenario), specs,
+                                kinematics=shared_kinematics())
     renderer = KinematicRenderer(episode=ep, scenario=scenario, kinematics=shared_kinematics())
     mine = renderer.scene_frames(specs)
     for a, b in zip(station.frames, mine.frames):

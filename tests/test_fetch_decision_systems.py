@@ -226,7 +226,8 @@ def test_dispatcher_search_for_a_missing_scene_frame_fails(kin):
     system.GetInputPort("action").FixValue(context, agent_action(1, "search_scene_frame", 3))
     advance(simulator, 0.01)
     status = out(system, context, "status")
-    assert status.seq == 1 and status.outcome.text() == "failed: there is no scene frame 3" and status.reference_frame == 0
+    assert (status.seq == 1 and status.outcome.text() == "failed: there is no scene frame 3"
+            and status.reference_frame == 0)
 
 
 def test_dispatcher_refuses_a_place_when_not_holding(kin):
@@ -266,7 +267,8 @@ def test_dispatcher_turns_a_pick_box_into_an_arm_command_at_the_grasp_point_then
     status = out(system, context, "status")
     assert status.seq == 1 and status.holding and not status.busy
     assert status.grip_above_bottom == pytest.approx(cmd.grip_above_bottom)
-    assert status.history[-1] == f"Step 1: pick([{', '.join(f'{v:g}' for v in box)}]) -> pick succeeded: holding the object"
+    assert status.history[-1] == (f"Step 1: pick([{', '.join(f'{v:g}' for v in box)}]) "
+                                  "-> pick succeeded: holding the object")
     # ... refuses a second pick while it holds one ...
     system.GetInputPort("action").FixValue(context, agent_action(2, "pick", box_text(box)))
     advance(simulator, 0.02)
@@ -301,7 +303,8 @@ def monitor_world():
     plant = MultibodyPlant(0.0)
     fetch = add_fetch(plant)
     o = episode.target_object
-    body = plant.AddRigidBody("object_0", plant.AddModelInstance("objects"), SpatialInertia.SolidCylinderWithMass(o.mass, o.size[0], o.height, [0, 0, 1]))
+    body = plant.AddRigidBody("object_0", plant.AddModelInstance("objects"),
+                              SpatialInertia.SolidCylinderWithMass(o.mass, o.size[0], o.height, [0, 0, 1]))
     plant.Finalize()
     return episode, plant, fetch, body
 

@@ -90,7 +90,8 @@ def test_nav_box_after_search_scene_frame_refers_to_that_frame():
     k = graph.index_of("start_receptacle")
     (u1, v1, u2, v2), _ = label_box(graph.frame(k).label, int(probe.station.object_bodies[ep.target].index()))
     box = pixels_to_box(u1, v1, u2, v2, 160, 120)
-    s = run_episode(episode=ep, scenario=sc, policy=ReplayPolicy([reply("search_scene_frame", k), reply("nav_to_point", list(box))]))
+    s = run_episode(episode=ep, scenario=sc,
+                    policy=ReplayPolicy([reply("search_scene_frame", k), reply("nav_to_point", list(box))]))
     assert "navigation succeeded" in s["history"][1], s["history"]
     assert s["stages"]["at_object"]
 

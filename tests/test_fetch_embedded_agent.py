@@ -41,7 +41,8 @@ def _episode(rng, seed: int):
     outcomes, summaries, decisions = [], [], []
     results = [RETRIEVED.format(k=k1), "navigation succeeded: base at (1.00, 2.00) facing the point",
                "pick succeeded: holding the object", RETRIEVED.format(k=k2),
-               "navigation succeeded: base at (3.00, 1.00) facing the point", "place succeeded: the object was released"]
+               "navigation succeeded: base at (3.00, 1.00) facing the point",
+               "place succeeded: the object was released"]
     for i, (action, frame, box, box_image) in enumerate(steps):
         held = holding(outcomes)
         info = frame if action == "search_scene_frame" else box
@@ -53,7 +54,8 @@ def _episode(rng, seed: int):
                 "box_image": box_image}
         ego = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
         decisions.append((ego, np.ones((H, W), np.float32), rng.permutation(8), meta))
-        what = f"search_scene_frame({frame})" if action == "search_scene_frame" else f"{action}([{', '.join(map(str, box))}])"
+        what = (f"search_scene_frame({frame})" if action == "search_scene_frame"
+                else f"{action}([{', '.join(map(str, box))}])")
         outcomes.append(f"Step {i + 1}: {what} -> {results[i]}")
         summaries.append(json.loads(reply)["summarization"])
     return frames, decisions
@@ -76,7 +78,8 @@ def _train(tmp_path, name: str, seed: int = 0):
         _dataset(tmp_path / "val", "val", [100])
     out, card = tmp_path / f"{name}.safetensors", tmp_path / f"{name}.md"
     assert app.main(["train-agent", "--data", str(data), "--val", str(tmp_path / "val"), "--epochs", "1",
-                     "--batch", "8", "--seed", str(seed), "--threads", "1", "--out", str(out), "--card", str(card)]) == 0
+                     "--batch", "8", "--seed", str(seed), "--threads", "1", "--out", str(out),
+                     "--card", str(card)]) == 0
     return out, card
 
 
@@ -201,9 +204,8 @@ def test_name_dropout_gives_training_decisions_the_generic_names_of_an_unparsed_
     lab = train_agent.labels(data)
     rows = np.arange(len(data["samples"]))
     dim = ARCH["text_dim"]
-    table = {s: i for i, s in enumerate(sorted({*(t for r in data["samples"] for t in
-                                                  train_agent.text_fields(r["instruction"], r["history"], r["outcomes"])),
-                                                "object", "receptacle", "goal"}))}
+    texts = {t for r in data["samples"] for t in train_agent.text_fields(r["instruction"], r["history"], r["outcomes"])}
+    table = {s: i for i, s in enumerate(sorted({*texts, "object", "receptacle", "goal"}))}
     kept = train_agent.collate(data, lab, rows)["text"].reshape(len(rows), -1, dim)  # no generator: no dropout
     assert torch.allclose(kept[:, 2], torch.from_numpy(data["text_table"][table["red mug"]]))
     monkeypatch.setattr(train_agent, "NAME_DROPOUT", 1.0)

@@ -82,7 +82,8 @@ def test_a_run_that_fails_part_way_still_writes_summary_and_recording(tmp_path):
     sc = load_scenario(scenario_path("quick"))
     sc.camera.width, sc.camera.height = 64, 48
     with pytest.raises(BaseException):
-        run_episode(episode=single_table_episode(), scenario=sc, policy=_CrashingPolicy(), out_dir=tmp_path, record=True)
+        run_episode(episode=single_table_episode(), scenario=sc, policy=_CrashingPolicy(), out_dir=tmp_path,
+                    record=True)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["error"] and summary["steps"] == 1
     assert (tmp_path / "recording.html").stat().st_size > 10_000

@@ -40,9 +40,10 @@ def test_the_station_exports_the_ports_the_pipeline_uses(station):
 
 def test_the_station_port_sizes_come_from_the_plant(station):
     plant, fetch = station.plant, station.fetch
-    assert station.diagram.GetInputPort("fetch_desired_state").size() == plant.get_desired_state_input_port(fetch).size()
-    assert station.diagram.GetOutputPort("fetch_state").size() == plant.num_multibody_states(fetch) == station.fetch_state_size
-    assert station.diagram.GetOutputPort("world_state").size() == plant.num_multibody_states() == station.world_state_size
+    diagram = station.diagram
+    assert diagram.GetInputPort("fetch_desired_state").size() == plant.get_desired_state_input_port(fetch).size()
+    assert diagram.GetOutputPort("fetch_state").size() == plant.num_multibody_states(fetch) == station.fetch_state_size
+    assert diagram.GetOutputPort("world_state").size() == plant.num_multibody_states() == station.world_state_size
     assert station.fetch_nq == plant.num_positions(fetch)
     assert station.fetch_num_actuators == plant.get_actuation_input_port(fetch).size()
     for name in ("head_camera_color_image", "head_camera_depth_image", "head_camera_label_image", "body_poses",

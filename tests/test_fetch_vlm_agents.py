@@ -285,7 +285,8 @@ def test_hf_agent_template_file_is_used(tiny_internvl, tmp_path):
     path.write_text("<image>" * 9 + "Robot task: {instruction}", encoding="utf-8")
     agent = HfAgent(model_dir=tiny_internvl, template=str(path), max_new_tokens=2, threads=2, image_size=32)
     text = agent.prompt_text(agent.prompts.build(observation()))
-    assert text == f"<|im_start|>user\n{'<IMG_CONTEXT>' * 9}Robot task: {INSTRUCTION}<|im_end|>\n<|im_start|>assistant\n"
+    assert text == (f"<|im_start|>user\n{'<IMG_CONTEXT>' * 9}Robot task: {INSTRUCTION}<|im_end|>\n"
+                    "<|im_start|>assistant\n")
 
 
 def test_factory_builds_an_hf_agent_from_its_spec(tiny_internvl):

@@ -141,7 +141,8 @@ def test_gravity_compensation_is_zero_for_the_waist_yaw_about_the_vertical(robot
     k = [plant.get_joint_actuator(a).joint().name() for a in plant.GetJointActuatorIndices(g1)].index("waist_yaw_joint")
     assert u[k] == pytest.approx(0.0, abs=1e-9)
     # ... while the waist pitch holds up the whole upper body.
-    k = [plant.get_joint_actuator(a).joint().name() for a in plant.GetJointActuatorIndices(g1)].index("waist_pitch_joint")
+    k = [plant.get_joint_actuator(a).joint().name()
+         for a in plant.GetJointActuatorIndices(g1)].index("waist_pitch_joint")
     assert abs(u[k]) > 1.0
 
 
@@ -291,8 +292,8 @@ def test_telemetry_values_for_a_known_pose_without_contact(world):
         np.testing.assert_allclose(get("f_virtual"), [1.0 + k, 2.0, 3.0])
         np.testing.assert_allclose(get("f_est"), [-1.0, -2.0 - k, -3.0])
     # The bent arms' hands are not where they are at q = 0 (the act columns follow the posture).
-    assert np.linalg.norm(np.array([row[f"left_act_{a}"] for a in "xyz"])
-                          - plant.GetFrameByName("left_hand", g1).CalcPoseInWorld(plant.CreateDefaultContext()).translation()) > 0.05
+    p_W_hand = plant.GetFrameByName("left_hand", g1).CalcPoseInWorld(plant.CreateDefaultContext()).translation()
+    assert np.linalg.norm(np.array([row[f"left_act_{a}"] for a in "xyz"]) - p_W_hand) > 0.05
     assert row["block_force"] == 0.0
     np.testing.assert_allclose([row["block_x"], row["block_y"], row["block_z"]], [0.45, -0.1, 0.8])
     # The object's z axis is tilted from the world's by acos(cos(roll) cos(pitch)); yaw does not tilt.

@@ -117,7 +117,8 @@ def test_idle_hands_start_clear_of_the_table(name):
                      for g in (pair.id_A, pair.id_B)]
             if "table" in names:
                 other = next(n for n in names if n != "table")
-                assert other.split("_")[0] not in idle, f"{name} seed {seed}: {other} {pair.distance:.3f} m above the table"
+                assert other.split("_")[0] not in idle, \
+                    f"{name} seed {seed}: {other} {pair.distance:.3f} m above the table"
 
 
 def test_waypoints_that_turn_with_the_frame_follow_the_objects_yaw():

@@ -83,6 +83,7 @@ def test_a_missing_fetch_mjcf_package_names_the_install_command(monkeypatch):
     from models.fetch import convert_fetch
 
     real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "gymnasium_robotics" else real(name, *a))
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "gymnasium_robotics" else real(name, *a))
     with pytest.raises(UserError, match=r"pip install --no-deps gymnasium-robotics==1\.4\.2"):
         convert_fetch.mjcf_dir()

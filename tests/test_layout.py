@@ -74,7 +74,8 @@ def test_the_project_has_no_import_cycles():
     assert not cycles, cycles
 
 
-@pytest.mark.parametrize("module", sorted(m for m in MODULES if m.startswith("systems.") and not MODULES[m].name == "__init__.py"))
+@pytest.mark.parametrize("module", sorted(m for m in MODULES
+                                          if m.startswith("systems.") and not MODULES[m].name == "__init__.py"))
 def test_every_module_under_systems_defines_a_system(module):
     tree = ast.parse(MODULES[module].read_text(encoding="utf-8"))
     bases = {b.id if isinstance(b, ast.Name) else getattr(b, "attr", "")
@@ -84,7 +85,8 @@ def test_every_module_under_systems_defines_a_system(module):
 
 def test_no_module_is_longer_than_700_lines():
     files = [*MODULES.values(), *sorted((REPO / "tests").glob("*.py"))]
-    long = {str(p.relative_to(REPO)): n for p in files if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
+    long = {str(p.relative_to(REPO)): n for p in files
+            if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
     assert not long, long
 
 

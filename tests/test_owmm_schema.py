@@ -72,7 +72,8 @@ def test_reply_wrapped_in_a_json_fence_is_accepted():
     (reply("pick", "<box>[[1, 2, 3]]</box>"), "bad_box"),
     (reply("pick", "[[1, 2, 3, 4]]"), "bad_box"),
     (reply("pick", 5), "wrong_type"),
-    (json.dumps({"reasoning": 1, "action": "pick", "action_information": [1, 2, 3, 4], "summarization": ""}), "wrong_type"),
+    (json.dumps({"reasoning": 1, "action": "pick", "action_information": [1, 2, 3, 4], "summarization": ""}),
+     "wrong_type"),
     (None, "wrong_type"),
 ])
 def test_invalid_replies_become_structured_errors(text, kind):
@@ -244,7 +245,8 @@ def test_parsed_boxes_lie_in_0_1000_with_x1_below_x2_and_y1_below_y2(values, as_
 
 
 @PROPERTY
-@given(st.one_of(st.integers(-10, 20), st.integers(-10**30, 10**30), st.integers(0, 10**400).map(lambda n: 10**308 + n)),
+@given(st.one_of(st.integers(-10, 20), st.integers(-10**30, 10**30),
+                 st.integers(0, 10**400).map(lambda n: 10**308 + n)),
        st.sampled_from(["int", "float", "str"]))
 def test_frame_ids_parse_only_inside_1_to_num_frames(frame, written_as):
     info = {"int": str(frame), "float": f"{frame}.0", "str": json.dumps(str(frame))}[written_as]

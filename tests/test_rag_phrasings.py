@@ -57,7 +57,8 @@ def test_alias_calibration_and_test_styles_are_disjoint_and_each_file_holds_only
     assert not set(ALIAS_STYLES) & set(TEST_STYLES)
     assert not set(CALIBRATION_STYLES) & set(TEST_STYLES)
     assert not set(TEST2_STYLES) & (set(ALIAS_STYLES) | set(CALIBRATION_STYLES) | set(TEST_STYLES))
-    for path, styles in ((CALIBRATION_SPLIT, CALIBRATION_STYLES), (TEST_SPLIT, TEST_STYLES), (TEST2_SPLIT, TEST2_STYLES)):
+    for path, styles in ((CALIBRATION_SPLIT, CALIBRATION_STYLES), (TEST_SPLIT, TEST_STYLES),
+                         (TEST2_SPLIT, TEST2_STYLES)):
         assert {r.style for r in load_paraphrases(path, styles=styles)} == set(styles), path.name
 
 

@@ -111,7 +111,8 @@ def test_result_carries_ids_scores_and_margin(retriever):
 
 def test_second_stage_queries_label_plus_the_retrieved_description(retriever):
     r = retriever.retrieve("poke the food with a fork")
-    assert r.gripper_stage.query == "poke the food with a fork. " + retriever.impedance_db.get("tool_interaction").description
+    assert r.gripper_stage.query == ("poke the food with a fork. "
+                                     + retriever.impedance_db.get("tool_interaction").description)
     one = retriever.retrieve("poke the food with a fork", mode="one_stage")
     assert one.gripper_stage.query == "poke the food with a fork"
 
@@ -215,7 +216,8 @@ def test_bimanual_task_sets_both_arms_from_the_databases(retriever):
 def test_stored_calibration_matches_the_current_databases_and_split(retriever):
     from rag.thresholds import CALIBRATION
 
-    assert CALIBRATION["fingerprints"] == fingerprints(impedance=retriever.impedance_db, gripper=retriever.gripper_db), \
+    assert CALIBRATION["fingerprints"] == fingerprints(impedance=retriever.impedance_db,
+                                                       gripper=retriever.gripper_db), \
         "databases or calibration split changed: run `python -m rag.calibration --write`"
     t = retriever.thresholds["two_stage"]
     assert t.impedance_min_score == CALIBRATION["modes"]["two_stage"]["impedance_min_score"]

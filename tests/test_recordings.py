@@ -14,7 +14,8 @@ pytestmark = [pytest.mark.slow, pytest.mark.skipif(CHROMIUM is None, reason="nee
 
 
 def screenshot(html, png):
-    subprocess.run([CHROMIUM, "--headless=new", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+    subprocess.run([CHROMIUM, "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
+                    "--enable-unsafe-swiftshader",
                     "--disable-background-networking", "--disable-component-update", "--no-first-run",
                     "--window-size=1280,800", "--virtual-time-budget=20000", f"--screenshot={png}",
                     f"file://{html}"], check=True, capture_output=True, timeout=120)
@@ -31,9 +32,11 @@ def busy_fraction(rgb) -> float:
 def test_a_g1_recording_opens_on_the_robot_and_the_table(tmp_path):
     assert main(["run", "g1/grasp_lift", "--duration", "0.2", "--label", "grasp and lift a wooden block",
                  "--record", str(tmp_path)]) == 0
-    assert busy_fraction(screenshot(tmp_path / "recording.html", tmp_path / "view.png")) > 0.07  # side-on or twice as far: 0.04-0.05
+    # side-on or twice as far: 0.04-0.05
+    assert busy_fraction(screenshot(tmp_path / "recording.html", tmp_path / "view.png")) > 0.07
 
 
 def test_a_fetch_recording_opens_on_the_whole_home(tmp_path):
     main(["run", "fetch/test_home", "--max-steps", "1", "--record", str(tmp_path)])
-    assert busy_fraction(screenshot(tmp_path / "recording.html", tmp_path / "view.png")) > 0.07  # side-on or twice as far: 0.04-0.05
+    # side-on or twice as far: 0.04-0.05
+    assert busy_fraction(screenshot(tmp_path / "recording.html", tmp_path / "view.png")) > 0.07

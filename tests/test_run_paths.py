@@ -21,7 +21,8 @@ def _same_summary(tmp_path, argv_run, argv_eval):
     row = json.loads((tmp_path / "eval.json").read_text())["runs"][0]
     from_eval = comparable({k: v for k, v in split_timing(row).items() if k not in ("spec", "scenario", "seed")})
     # summary.json names its non-finite fields in "non_finite" (common/jsonio.py); a report row does not.
-    from_run = comparable({k: v for k, v in split_timing(row_of(ran)).items() if k not in ("scenario", "seed", "non_finite")})
+    from_run = comparable({k: v for k, v in split_timing(row_of(ran)).items()
+                           if k not in ("scenario", "seed", "non_finite")})
     assert from_run == from_eval
     assert row["seed"] == ran["seed"]
 
