@@ -141,7 +141,8 @@ def test_gravity_compensation_is_zero_for_the_waist_yaw_about_the_vertical(robot
     k = [plant.get_joint_actuator(a).joint().name() for a in plant.GetJointActuatorIndices(g1)].index("waist_yaw_joint")
     assert u[k] == pytest.approx(0.0, abs=1e-9)
     # ... while the waist pitch holds up the whole upper body.
-    k = [plant.get_joint_actuator(a).joint().name() for a in plant.GetJointActuatorIndices(g1)].index("waist_pitch_joint")
+    k = [plant.get_joint_actuator(a).joint().name()
+         for a in plant.GetJointActuatorIndices(g1)].index("waist_pitch_joint")
     assert abs(u[k]) > 1.0
 
 
@@ -177,7 +178,9 @@ def _retrieved():
 
 def _fixed_gains(p: ControlParameters) -> ControlParameters:
     """A baseline: fixed gains on both arms, the retrieved gripper angles."""
-    pin = lambda arm: replace(arm, K=(10.0, 10.0, 10.0), D=(3.0, 3.0, 3.0))
+    def pin(arm):
+        return replace(arm, K=(10.0, 10.0, 10.0), D=(3.0, 3.0, 3.0))
+
     return replace(p, left=pin(p.left), right=pin(p.right), note=p.note + "; gains pinned")
 
 
@@ -253,9 +256,11 @@ def test_telemetry_columns_name_each_arm_then_each_object(world):
     plant, g1, block = world
     bodies, frames = hand_setup(plant, g1)
     system = Telemetry(plant=plant, hand_bodies=bodies, hand_frames=frames, objects={"block": block})
-    per_arm = lambda s: ([f"{s}_{k}_{a}" for k in ("des", "cmd", "act") for a in "xyz"]
-                         + [f"{s}_f_hand_{a}" for a in "xyz"] + [f"{s}_finger", f"{s}_f_hand_peak"]
-                         + [f"{s}_f_virtual_{a}" for a in "xyz"] + [f"{s}_f_est_{a}" for a in "xyz"])
+    def per_arm(s):
+        return ([f"{s}_{k}_{a}" for k in ("des", "cmd", "act") for a in "xyz"]
+                + [f"{s}_f_hand_{a}" for a in "xyz"] + [f"{s}_finger", f"{s}_f_hand_peak"]
+                + [f"{s}_f_virtual_{a}" for a in "xyz"] + [f"{s}_f_est_{a}" for a in "xyz"])
+
     expected = per_arm("left") + per_arm("right") + ["block_force", "block_force_peak", "block_x", "block_y",
                                                      "block_z", "block_tilt"]
     assert system.columns() == expected
@@ -287,8 +292,8 @@ def test_telemetry_values_for_a_known_pose_without_contact(world):
         np.testing.assert_allclose(get("f_virtual"), [1.0 + k, 2.0, 3.0])
         np.testing.assert_allclose(get("f_est"), [-1.0, -2.0 - k, -3.0])
     # The bent arms' hands are not where they are at q = 0 (the act columns follow the posture).
-    assert np.linalg.norm(np.array([row[f"left_act_{a}"] for a in "xyz"])
-                          - plant.GetFrameByName("left_hand", g1).CalcPoseInWorld(plant.CreateDefaultContext()).translation()) > 0.05
+    p_W_hand = plant.GetFrameByName("left_hand", g1).CalcPoseInWorld(plant.CreateDefaultContext()).translation()
+    assert np.linalg.norm(np.array([row[f"left_act_{a}"] for a in "xyz"]) - p_W_hand) > 0.05
     assert row["block_force"] == 0.0
     np.testing.assert_allclose([row["block_x"], row["block_y"], row["block_z"]], [0.45, -0.1, 0.8])
     # The object's z axis is tilted from the world's by acos(cos(roll) cos(pitch)); yaw does not tilt.

@@ -117,7 +117,8 @@ def test_idle_hands_start_clear_of_the_table(name):
                      for g in (pair.id_A, pair.id_B)]
             if "table" in names:
                 other = next(n for n in names if n != "table")
-                assert other.split("_")[0] not in idle, f"{name} seed {seed}: {other} {pair.distance:.3f} m above the table"
+                assert other.split("_")[0] not in idle, \
+                    f"{name} seed {seed}: {other} {pair.distance:.3f} m above the table"
 
 
 def test_waypoints_that_turn_with_the_frame_follow_the_objects_yaw():
@@ -201,7 +202,7 @@ def test_failed_run_still_writes_what_was_recorded(tmp_path):
 def test_list_prints_one_g1_name_per_line(capsys):
     assert app.main(["list"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert [l for l in lines if l.startswith("g1/")] == SCENARIOS
+    assert [line for line in lines if line.startswith("g1/")] == SCENARIOS
 
 
 def test_unknown_scenario_exits_2_with_one_line_listing_names(capsys):

@@ -72,7 +72,8 @@ def test_reply_wrapped_in_a_json_fence_is_accepted():
     (reply("pick", "<box>[[1, 2, 3]]</box>"), "bad_box"),
     (reply("pick", "[[1, 2, 3, 4]]"), "bad_box"),
     (reply("pick", 5), "wrong_type"),
-    (json.dumps({"reasoning": 1, "action": "pick", "action_information": [1, 2, 3, 4], "summarization": ""}), "wrong_type"),
+    (json.dumps({"reasoning": 1, "action": "pick", "action_information": [1, 2, 3, 4], "summarization": ""}),
+     "wrong_type"),
     (None, "wrong_type"),
 ])
 def test_invalid_replies_become_structured_errors(text, kind):
@@ -244,7 +245,8 @@ def test_parsed_boxes_lie_in_0_1000_with_x1_below_x2_and_y1_below_y2(values, as_
 
 
 @PROPERTY
-@given(st.one_of(st.integers(-10, 20), st.integers(-10**30, 10**30), st.integers(0, 10**400).map(lambda n: 10**308 + n)),
+@given(st.one_of(st.integers(-10, 20), st.integers(-10**30, 10**30),
+                 st.integers(0, 10**400).map(lambda n: 10**308 + n)),
        st.sampled_from(["int", "float", "str"]))
 def test_frame_ids_parse_only_inside_1_to_num_frames(frame, written_as):
     info = {"int": str(frame), "float": f"{frame}.0", "str": json.dumps(str(frame))}[written_as]
@@ -435,8 +437,10 @@ def test_pixels_to_box_always_gives_a_box_the_parser_accepts_and_box_to_pixels_a
 @PROPERTY
 @given(st.integers(1, BOX_MAX), st.integers(1, BOX_MAX), st.data())
 def test_a_pixel_box_survives_the_round_trip_through_a_box_grown_by_at_most_one_pixel(w, h, data):
-    u1 = data.draw(st.integers(0, w - 1)); u2 = data.draw(st.integers(u1 + 1, w))
-    v1 = data.draw(st.integers(0, h - 1)); v2 = data.draw(st.integers(v1 + 1, h))
+    u1 = data.draw(st.integers(0, w - 1))
+    u2 = data.draw(st.integers(u1 + 1, w))
+    v1 = data.draw(st.integers(0, h - 1))
+    v2 = data.draw(st.integers(v1 + 1, h))
     p1, q1, p2, q2 = box_to_pixels(pixels_to_box(u1, v1, u2, v2, w, h), w, h)
     assert u1 - 1 <= p1 <= u1 and v1 - 1 <= q1 <= v1
     assert u2 <= p2 <= u2 + 1 and v2 <= q2 <= v2 + 1
