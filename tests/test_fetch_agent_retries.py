@@ -296,7 +296,7 @@ def test_the_episode_table_leaves_unavailable_episodes_out_of_every_rate():
                             "timing": {"wall_time": 20.0, "cpu_time": 20.0, "seconds_per_decision": 0.5}, **kw}
     rows = [row(True), row(False), row(False, agent_unavailable=True, decisions=0, steps=0)]
     md = owmm_episodes.table(rows, "openai:http://h/v1,model=m")
-    assert "| episodes | 2 |" in md and "| success (strict) | 50.0 % |" in md
+    assert "| episodes | 2 |" in md and "| success (strict) | 1/2 = 50.0 % [" in md
     assert "| agent_unavailable (episodes not scored: the server did not answer) | 1 |" in md
     assert "agent_unavailable" not in owmm_episodes.table(rows[:2])
     assert owmm_episodes.table(rows[2:]).endswith("the server did not answer): 1")
