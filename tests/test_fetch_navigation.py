@@ -138,3 +138,101 @@ def test_the_goal_spot_keeps_the_arm_clear_of_a_door_jamb():
     d = lambda g: float(np.linalg.norm(g - np.asarray(spot[:2])))
     assert d(b) <= d(a) + p.goal_slack + 1e-9
     assert grid.segment_clear(b, spot[:2], grid=grid.walls)
+
+
+def _grid(free: np.ndarray, res: float = 0.05) -> OccupancyGrid:
+    """An occupancy grid with the given free cells (no walls: only `free` blocks the base)."""
+    grid = OccupancyGrid.__new__(OccupancyGrid)
+    grid.res, grid.x0, grid.y0 = res, 0.0, 0.0
+    grid.nx, grid.ny = free.shape
+    grid.free = free.copy()
+    grid.walls = np.zeros_like(free)
+    grid.occupied = ~free
+    return grid
+
+
+def _diagonal_gap(corridor: bool) -> np.ndarray:
+    """Two free 5 x 5 pockets that touch only at a corner, between cells (5, 5) and (6, 6)
+    (a diagonal gap between the blocked cells (5, 6) and (6, 5)); with `corridor`, also joined
+    by a long way round."""
+    free = np.zeros((20, 20), dtype=bool)
+    free[1:6, 1:6] = True
+    free[6:11, 6:11] = True
+    if corridor:
+        free[6:16, 1:3] = True
+        free[14:16, 1:11] = True
+        free[11:16, 8:10] = True
+    return free
+
+
+def _cells_of(planner, pts):
+    return [planner.cell(p) for p in pts]
+
+
+def test_no_step_of_the_planning_graph_cuts_a_blocked_corner(home):
+    _, _, planner = home
+    free = planner.free
+    diagonal = 0
+    for (i, j), (k, l) in planner.graph.edges:
+        if i != k and j != l:
+            diagonal += 1
+            assert free[i, l] and free[k, j], ((i, j), (k, l))
+    assert diagonal > 0
+
+
+def test_the_planner_does_not_pass_a_diagonal_gap():
+    planner = GridPlanner(grid=_grid(_diagonal_gap(corridor=False)))
+    start, target = planner.point((3, 3)), (*planner.point((8, 8)), 0.0)
+    assert not planner.graph.has_edge((5, 5), (6, 6))
+    pts = planner.plan(start, target)
+    # The goal is the reachable cell nearest the target: the first pocket's corner, not the
+    # target's cell through the gap.
+    assert pts is not None and _cells_of(planner, pts)[-1] == (5, 5)
+    assert all(i < 6 and j < 6 for i, j in _cells_of(planner, pts))
+    assert np.allclose(planner.goal_point(start, target), pts[-1])
+
+
+def test_a_shortcut_does_not_pass_a_diagonal_gap_either():
+    # The pockets are joined the long way round: the path takes it, and the straight line from
+    # start to goal (through the gap's corner point, every cell on it free) is not a shortcut.
+    planner = GridPlanner(grid=_grid(_diagonal_gap(corridor=True)))
+    start, target = planner.point((3, 3)), (*planner.point((8, 8)), 0.0)
+    pts = planner.plan(start, target)
+    assert pts is not None and _cells_of(planner, pts)[-1] == (8, 8)
+    assert len(pts) > 2 and max(i for i, _ in _cells_of(planner, pts)) >= 14
+
+
+def test_segment_free_counts_every_cell_a_segment_touches():
+    from scenarios.fetch.connectivity import segment_free
+
+    free = _diagonal_gap(corridor=False)
+    c = lambda i, j: ((i + 0.5) * 0.05, (j + 0.5) * 0.05)
+    assert segment_free(free, (0.0, 0.0), 0.05, c(1, 1), c(5, 3))
+    assert not segment_free(free, (0.0, 0.0), 0.05, c(3, 3), c(8, 8))  # through the corner point
+    assert not segment_free(free, (0.0, 0.0), 0.05, c(5, 5), c(6, 6))  # the diagonal step itself
+    assert not segment_free(free, (0.0, 0.0), 0.05, c(5, 1), c(6, 6))  # through a blocked cell
+    assert not segment_free(free, (0.0, 0.0), 0.05, c(1, 1), (-0.01, 0.06))  # off the grid
+
+
+def _partition(groups) -> set[frozenset]:
+    return {frozenset(map(tuple, g)) for g in groups}
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_labelled_free_space_is_what_the_planner_can_reach_on_random_grids(seed):
+    from scenarios.fetch.connectivity import free_components
+
+    free = np.random.default_rng(seed).random((25, 25)) > 0.35
+    planner = GridPlanner(grid=_grid(free))
+    labels, n = free_components(free)
+    by_label = _partition(np.argwhere(labels == k) for k in range(1, n + 1))
+    assert by_label == _partition(nx.connected_components(planner.graph))
+
+
+def test_a_homes_navigable_component_is_what_the_planner_can_reach(home):
+    from scenarios.fetch.homes import navigable_component
+
+    ep, grid, planner = home
+    start = np.array(ep.start_pose[:2])
+    labelled = {tuple(ij) for ij in np.argwhere(navigable_component(grid, start))}
+    assert labelled == nx.node_connected_component(planner.graph, planner.cell(start))

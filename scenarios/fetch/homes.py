@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scenarios.fetch import splits
+from scenarios.fetch.connectivity import free_components
 
 # ----------------------------------------------------------------------------------------------
 # Constants of the generator (documented here, not scattered).
@@ -529,9 +530,7 @@ def approach_point(f: Furniture, grid: OccupancyGrid, along: float = 0.0) -> np.
 
 
 def _all_receptacles_reachable(home: Home, grid: OccupancyGrid) -> bool:
-    from scipy.ndimage import label
-
-    labels, _ = label(grid.free)
+    labels, _ = free_components(grid.free)
     comps = set()
     for f in home.furniture:
         p = approach_point(f, grid)
@@ -542,10 +541,9 @@ def _all_receptacles_reachable(home: Home, grid: OccupancyGrid) -> bool:
 
 
 def navigable_component(grid: OccupancyGrid, p) -> np.ndarray:
-    """Mask of the free cells connected to point p."""
-    from scipy.ndimage import label
-
-    labels, _ = label(grid.free)
+    """Mask of the free cells connected to point p (the base planner's steps:
+    scenarios/fetch/connectivity.py)."""
+    labels, _ = free_components(grid.free)
     return labels == labels[grid.cell(p)]
 
 

@@ -14,6 +14,7 @@ import networkx as nx
 import numpy as np
 
 from common.angles import wrap_angle
+from scenarios.fetch.connectivity import allowed_steps, free_components, segment_free
 from scenarios.fetch.homes import OccupancyGrid
 from skills.fetch.types import BaseSegment
 
@@ -63,8 +64,9 @@ class NavParams:
 
 
 class GridPlanner:
-    """8-connected networkx graph over the free cells of an occupancy grid (coarsened to
-    `res`), A* with the Euclidean heuristic. With `wall_clearance` > 0 an edge costs up to
+    """networkx graph over the free cells of an occupancy grid (coarsened to `res`), its
+    edges the allowed steps of scenarios/fetch/connectivity.py (8 neighbours, no diagonal
+    step past a blocked cell's corner), A* with the Euclidean heuristic. With `wall_clearance` > 0 an edge costs up to
     (1 + `wall_penalty`) times its length where it passes closer to a wall face than that,
     and shortcuts keep the clearance of the path they replace (NavParams.wall_clearance).
     With `goal_wall_clearance` > 0 a goal spot closer to a wall than that gives way to one
@@ -96,18 +98,15 @@ class GridPlanner:
         """The planning graph, built on first use (the kinematic generator needs only the goal
         spot, goal_point, which does not)."""
         free, pen = self.free, self._pen
-        nx_c, ny_c = free.shape
         g = nx.Graph()
         I, J = (a.astype(int) for a in np.nonzero(free))
         g.add_nodes_from(zip(I.tolist(), J.tolist()))
-        for di, dj, w in ((1, 0, 1.0), (0, 1, 1.0), (1, 1, math.sqrt(2)), (1, -1, math.sqrt(2))):
+        for di, dj, I, J in allowed_steps(free):
             I2, J2 = I + di, J + dj
-            ok = (I2 >= 0) & (I2 < nx_c) & (J2 >= 0) & (J2 < ny_c)
-            ok[ok] = free[I2[ok], J2[ok]]
-            cost = w * self.res * (1.0 + 0.5 * (pen[I[ok], J[ok]] + pen[I2[ok], J2[ok]]))
+            cost = math.hypot(di, dj) * self.res * (1.0 + 0.5 * (pen[I, J] + pen[I2, J2]))
             g.add_weighted_edges_from(
-                (a, b, float(c)) for a, b, c in zip(zip(I[ok].tolist(), J[ok].tolist()),
-                                                     zip(I2[ok].tolist(), J2[ok].tolist()), cost.tolist()))
+                (a, b, float(c)) for a, b, c in zip(zip(I.tolist(), J.tolist()),
+                                                     zip(I2.tolist(), J2.tolist()), cost.tolist()))
         return g
 
     @functools.cached_property
@@ -119,11 +118,10 @@ class GridPlanner:
 
     @functools.cached_property
     def _components(self) -> tuple[np.ndarray, int]:
-        """Connected components of the free cells, 8-connected as the graph's edges: (label
-        per cell, 0 where not free; the label of the largest component, 0 if none)."""
-        from scipy.ndimage import label
-
-        labels, n = label(self.free, structure=np.ones((3, 3), dtype=bool))
+        """Connected components of the free cells under the graph's steps
+        (connectivity.free_components): (label per cell, 0 where not free; the label of the
+        largest component, 0 if none)."""
+        labels, n = free_components(self.free)
         if n == 0:
             return labels, 0
         sizes = np.bincount(labels.ravel())[1:]
@@ -132,7 +130,7 @@ class GridPlanner:
     def goal_point(self, p_start, p_target, *, max_goal_distance: float = 2.5) -> np.ndarray | None:
         """The point `plan` ends at (the centre of the goal cell of goal_for, from the same
         start cell) without planning the path: the connected components come from labelling
-        the free cells (the graph's 8-connectivity), not from the graph. None where `plan`
+        the free cells under the graph's steps, not from the graph. None where `plan`
         returns None."""
         labels, main = self._components
         start = self.cell(p_start)
@@ -216,16 +214,17 @@ class GridPlanner:
         return self.shortcut(pts)
 
     def shortcut(self, pts: list[np.ndarray]) -> list[np.ndarray]:
-        """Drops waypoints while the straight segment stays in free space and (with a
-        wall clearance) no closer to a wall than the waypoints it replaces, or than
+        """Drops waypoints while the straight segment stays in free space (every cell it
+        touches free, as for the graph's steps: connectivity.segment_free) and (with a wall
+        clearance) no closer to a wall than the waypoints it replaces, or than
         `wall_clearance`."""
         out = [pts[0]]
         i = 0
-        blocked = self._blocked()
+        free, origin = self.grid.free, (self.grid.x0, self.grid.y0)
         near_wall = [self._wall_distance_at(p) for p in pts]
         while i < len(pts) - 1:
             j = len(pts) - 1
-            while j > i + 1 and not (self.grid.segment_clear(pts[i], pts[j], grid=blocked)
+            while j > i + 1 and not (segment_free(free, origin, self.grid.res, pts[i], pts[j])
                                      and self._keeps_wall_clearance(pts[i], pts[j], min(near_wall[i:j + 1]))):
                 j -= 1
             out.append(pts[j])
@@ -244,9 +243,6 @@ class GridPlanner:
             if self._wall_distance_at(np.asarray(a) + t * (np.asarray(b) - np.asarray(a))) < need:
                 return False
         return True
-
-    def _blocked(self) -> np.ndarray:
-        return ~self.grid.free
 
 
 
