@@ -38,12 +38,15 @@ def rendered():
     plant, sg = AddMultibodyPlantSceneGraph(b, 0.0)
     sg.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
     w = plant.world_body()
-    plant.RegisterVisualGeometry(w, RigidTransform([0.9, 0, TABLE_TOP - 0.02]), Box(0.8, 1.2, 0.04), "table", [0.6, 0.4, 0.3, 1])
+    plant.RegisterVisualGeometry(w, RigidTransform([0.9, 0, TABLE_TOP - 0.02]), Box(0.8, 1.2, 0.04), "table",
+                                 [0.6, 0.4, 0.3, 1])
     x, y, r, h = CYL
-    plant.RegisterVisualGeometry(w, RigidTransform([x, y, TABLE_TOP + h / 2]), Cylinder(r, h), "mug", [0.9, 0.1, 0.1, 1])
+    plant.RegisterVisualGeometry(w, RigidTransform([x, y, TABLE_TOP + h / 2]), Cylinder(r, h), "mug",
+                                 [0.9, 0.1, 0.1, 1])
     plant.Finalize()
     core = RenderCameraCore("vtk", CameraInfo(W, H, FOV), ClippingRange(0.05, 10), RigidTransform())
-    cam = b.AddSystem(RgbdSensor(sg.world_frame_id(), X_WC, ColorRenderCamera(core), DepthRenderCamera(core, DepthRange(0.05, 8))))
+    cam = b.AddSystem(RgbdSensor(sg.world_frame_id(), X_WC, ColorRenderCamera(core),
+                                 DepthRenderCamera(core, DepthRange(0.05, 8))))
     b.Connect(sg.get_query_output_port(), cam.query_object_input_port())
     d = b.Build()
     ctx = d.CreateDefaultContext()
@@ -85,7 +88,8 @@ def test_grasp_estimate_from_box_and_depth_finds_the_object_axis(rendered):
     K, X, depth = rendered
     x, y, r, h = CYL
     corners = [project(K, X, (x + dx, y + dy, TABLE_TOP + dz)) for dx in (-r, r) for dy in (-r, r) for dz in (0, h)]
-    us = [c[0] for c in corners]; vs = [c[1] for c in corners]
+    us = [c[0] for c in corners]
+    vs = [c[1] for c in corners]
     box = pixels_to_box(int(min(us)), int(min(vs)), int(max(us)) + 1, int(max(vs)) + 1, W, H)
     g = estimate_grasp(K, X, depth, box)
     assert g is not None
@@ -108,12 +112,14 @@ def render_scene(items, width=W, height=H):
     plant, sg = AddMultibodyPlantSceneGraph(b, 0.0)
     sg.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
     w = plant.world_body()
-    plant.RegisterVisualGeometry(w, RigidTransform([0.9, 0, TABLE_TOP - 0.02]), Box(0.8, 1.2, 0.04), "table", [0.6, 0.4, 0.3, 1])
+    plant.RegisterVisualGeometry(w, RigidTransform([0.9, 0, TABLE_TOP - 0.02]), Box(0.8, 1.2, 0.04), "table",
+                                 [0.6, 0.4, 0.3, 1])
     for k, (shape, X) in enumerate(items):
         plant.RegisterVisualGeometry(w, X, shape, f"item_{k}", [0.9, 0.1, 0.1, 1])
     plant.Finalize()
     core = RenderCameraCore("vtk", CameraInfo(width, height, FOV), ClippingRange(0.05, 10), RigidTransform())
-    cam = b.AddSystem(RgbdSensor(sg.world_frame_id(), X_WC, ColorRenderCamera(core), DepthRenderCamera(core, DepthRange(0.05, 8))))
+    cam = b.AddSystem(RgbdSensor(sg.world_frame_id(), X_WC, ColorRenderCamera(core),
+                                 DepthRenderCamera(core, DepthRange(0.05, 8))))
     b.Connect(sg.get_query_output_port(), cam.query_object_input_port())
     d = b.Build()
     ctx = d.CreateDefaultContext()
@@ -125,7 +131,8 @@ def box_around(K, X, centre, half_xy, h):
     x, y = centre
     corners = [project(K, X, (x + dx, y + dy, TABLE_TOP + dz)) for dx in (-half_xy, half_xy)
                for dy in (-half_xy, half_xy) for dz in (0, h)]
-    us = [c[0] for c in corners]; vs = [c[1] for c in corners]
+    us = [c[0] for c in corners]
+    vs = [c[1] for c in corners]
     return pixels_to_box(int(min(us)), int(min(vs)), int(max(us)) + 1, int(max(vs)) + 1, K.width, K.height)
 
 
@@ -145,7 +152,8 @@ def test_grasp_yaw_closes_the_fingers_across_a_turned_box(size, yaw):
     assert g is not None and g.top_shape == "rectangle" and g.yaw is not None
     assert abs(g.yaw) <= math.pi / 2 + 1e-9  # the equivalent yaw nearest the base's
     # The fingers close along one of the box's sides: the short one unless it is square.
-    short = np.array([-math.sin(yaw), math.cos(yaw)]) if size[1] <= size[0] else np.array([math.cos(yaw), math.sin(yaw)])
+    short = (np.array([-math.sin(yaw), math.cos(yaw)]) if size[1] <= size[0]
+             else np.array([math.cos(yaw), math.sin(yaw)]))
     c = closing_direction(g.yaw)
     if abs(size[0] - size[1]) < 1e-6:
         side_b = np.array([short[1], -short[0]])
@@ -160,7 +168,8 @@ def test_grasp_yaw_closes_the_fingers_across_a_turned_box(size, yaw):
 def test_round_objects_keep_the_arms_yaw_and_a_sphere_is_grasped_at_its_equator():
     from skills.fetch.geometry import estimate_grasp
     K, X, depth = render_scene([(Cylinder(0.04, 0.10), RigidTransform([0.85, -0.15, TABLE_TOP + 0.05])),
-                                (Sphere(0.037), RigidTransform([0.85, 0.15, TABLE_TOP + 0.037]))], width=640, height=480)
+                                (Sphere(0.037), RigidTransform([0.85, 0.15, TABLE_TOP + 0.037]))],
+                               width=640, height=480)
     cyl = estimate_grasp(K, X, depth, box_around(K, X, (0.85, -0.15), 0.045, 0.10), base_yaw=0.0)
     assert cyl.top_shape == "round" and not cyl.sphere and cyl.yaw is None
     sph = estimate_grasp(K, X, depth, box_around(K, X, (0.85, 0.15), 0.04, 0.074), base_yaw=0.0)
@@ -174,8 +183,10 @@ def test_a_tall_board_beside_a_sphere_sets_the_clearance_height_and_turns_the_fi
     from skills.fetch.geometry import estimate_grasp, gripper_clearance
     board_top = 0.90
     x, y = 0.85, 0.0
-    board = (Box(0.5, 0.08, board_top - TABLE_TOP), RigidTransform([x + 0.05, y - 0.125 - 0.04, (board_top + TABLE_TOP) / 2]))
-    K, X, depth = render_scene([(Sphere(0.037), RigidTransform([x, y, TABLE_TOP + 0.037])), board], width=640, height=480)
+    board = (Box(0.5, 0.08, board_top - TABLE_TOP),
+             RigidTransform([x + 0.05, y - 0.125 - 0.04, (board_top + TABLE_TOP) / 2]))
+    K, X, depth = render_scene([(Sphere(0.037), RigidTransform([x, y, TABLE_TOP + 0.037])), board],
+                               width=640, height=480)
     g = estimate_grasp(K, X, depth, box_around(K, X, (x, y), 0.04, 0.074), base_yaw=0.0)
     assert g is not None and g.sphere
     assert g.clear_z is not None and abs(g.clear_z - board_top) < 0.01
@@ -183,8 +194,10 @@ def test_a_tall_board_beside_a_sphere_sets_the_clearance_height_and_turns_the_fi
     # so the arm's own yaw is kept.
     assert g.yaw is None
     # Closer (0.09 m): the fingers turn to close along the board.
-    board = (Box(0.5, 0.08, board_top - TABLE_TOP), RigidTransform([x + 0.05, y - 0.09 - 0.04, (board_top + TABLE_TOP) / 2]))
-    K, X, depth = render_scene([(Sphere(0.037), RigidTransform([x, y, TABLE_TOP + 0.037])), board], width=640, height=480)
+    board = (Box(0.5, 0.08, board_top - TABLE_TOP),
+             RigidTransform([x + 0.05, y - 0.09 - 0.04, (board_top + TABLE_TOP) / 2]))
+    K, X, depth = render_scene([(Sphere(0.037), RigidTransform([x, y, TABLE_TOP + 0.037])), board],
+                               width=640, height=480)
     g = estimate_grasp(K, X, depth, box_around(K, X, (x, y), 0.04, 0.074), base_yaw=0.0)
     assert g.yaw is not None and abs(closing_direction(g.yaw) @ np.array([0.0, 1.0])) < 0.5
     assert gripper_clearance(np.array([[x, y - 0.09]]), (x, y), g.yaw) >= 0.03
@@ -195,7 +208,8 @@ def test_obstacles_behind_the_object_do_not_raise_the_clearance_height():
     from skills.fetch.geometry import estimate_grasp
     x, y = 0.85, 0.0
     wall = (Box(0.05, 1.0, 1.0), RigidTransform([x + 0.2 + 0.025, y, TABLE_TOP + 0.5]))
-    K, X, depth = render_scene([(Cylinder(0.04, 0.10), RigidTransform([x, y, TABLE_TOP + 0.05])), wall], width=640, height=480)
+    K, X, depth = render_scene([(Cylinder(0.04, 0.10), RigidTransform([x, y, TABLE_TOP + 0.05])), wall],
+                               width=640, height=480)
     g = estimate_grasp(K, X, depth, box_around(K, X, (x, y), 0.045, 0.10), base_yaw=0.0)
     assert g is not None and g.clear_z is None
 

@@ -102,7 +102,9 @@ def test_paths_keep_the_carried_arm_clear_of_walls_through_doorways():
         for u, v in zip(b[:-1], b[1:]):
             assert grid.segment_clear(u, v)
         assert np.allclose(a[-1], b[-1])  # same goal spot
-        length = lambda pts: sum(np.linalg.norm(v - u) for u, v in zip(pts[:-1], pts[1:]))
+        def length(pts):
+            return sum(np.linalg.norm(v - u) for u, v in zip(pts[:-1], pts[1:]))
+
         assert length(b) < 1.15 * length(a)  # not a long detour
 
 
@@ -135,7 +137,9 @@ def test_the_goal_spot_keeps_the_arm_clear_of_a_door_jamb():
     b = careful.plan(np.array((0.57, 2.07)), spot)[-1]
     assert careful._wall_distance_at(a) < 0.45
     assert careful._wall_distance_at(b) >= p.goal_wall_clearance
-    d = lambda g: float(np.linalg.norm(g - np.asarray(spot[:2])))
+    def d(g):
+        return float(np.linalg.norm(g - np.asarray(spot[:2])))
+
     assert d(b) <= d(a) + p.goal_slack + 1e-9
     assert grid.segment_clear(b, spot[:2], grid=grid.walls)
 
@@ -173,10 +177,10 @@ def test_no_step_of_the_planning_graph_cuts_a_blocked_corner(home):
     _, _, planner = home
     free = planner.free
     diagonal = 0
-    for (i, j), (k, l) in planner.graph.edges:
-        if i != k and j != l:
+    for (i, j), (k, m) in planner.graph.edges:
+        if i != k and j != m:
             diagonal += 1
-            assert free[i, l] and free[k, j], ((i, j), (k, l))
+            assert free[i, m] and free[k, j], ((i, j), (k, m))
     assert diagonal > 0
 
 
@@ -206,7 +210,9 @@ def test_segment_free_counts_every_cell_a_segment_touches():
     from scenarios.fetch.connectivity import segment_free
 
     free = _diagonal_gap(corridor=False)
-    c = lambda i, j: ((i + 0.5) * 0.05, (j + 0.5) * 0.05)
+    def c(i, j):
+        return ((i + 0.5) * 0.05, (j + 0.5) * 0.05)
+
     assert segment_free(free, (0.0, 0.0), 0.05, c(1, 1), c(5, 3))
     assert not segment_free(free, (0.0, 0.0), 0.05, c(3, 3), c(8, 8))  # through the corner point
     assert not segment_free(free, (0.0, 0.0), 0.05, c(5, 5), c(6, 6))  # the diagonal step itself

@@ -27,19 +27,19 @@ COMPONENT_STRUCTURE = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
 
 
 def allowed_steps(free: np.ndarray) -> Iterator[tuple[int, int, np.ndarray, np.ndarray]]:
-    """The allowed steps between free cells, each once: (di, dj, I, J) for every step from
-    (I[k], J[k]) to (I[k] + di, J[k] + dj) (both free; for a diagonal step both cells
-    (I + di, J) and (I, J + dj) free as well)."""
+    """The allowed steps between free cells, each once: (di, dj, rows, cols) for every step
+    from (rows[k], cols[k]) to (rows[k] + di, cols[k] + dj) (both free; for a diagonal step
+    both cells (rows + di, cols) and (rows, cols + dj) free as well)."""
     free = np.asarray(free, dtype=bool)
     n_i, n_j = free.shape
-    I, J = (a.astype(int) for a in np.nonzero(free))
+    rows, cols = (a.astype(int) for a in np.nonzero(free))
     for di, dj in STEPS:
-        I2, J2 = I + di, J + dj
-        ok = (I2 >= 0) & (I2 < n_i) & (J2 >= 0) & (J2 < n_j)
-        ok[ok] = free[I2[ok], J2[ok]]
+        rows2, cols2 = rows + di, cols + dj
+        ok = (rows2 >= 0) & (rows2 < n_i) & (cols2 >= 0) & (cols2 < n_j)
+        ok[ok] = free[rows2[ok], cols2[ok]]
         if di and dj:
-            ok[ok] = free[I2[ok], J[ok]] & free[I[ok], J2[ok]]
-        yield di, dj, I[ok], J[ok]
+            ok[ok] = free[rows2[ok], cols[ok]] & free[rows[ok], cols2[ok]]
+        yield di, dj, rows[ok], cols[ok]
 
 
 def free_components(free: np.ndarray) -> tuple[np.ndarray, int]:

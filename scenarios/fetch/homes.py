@@ -104,17 +104,28 @@ class FurnitureKind:
 
 
 KINDS = {k.name: k for k in (
-    FurnitureKind(name="counter", depth=(0.60, 0.65), width=(1.6, 2.2), height=(0.86, 0.90), against_wall=True, color=(0.80, 0.78, 0.72)),
-    FurnitureKind(name="kitchen table", depth=(0.75, 0.85), width=(1.1, 1.4), height=(0.72, 0.76), against_wall=False, color=(0.62, 0.45, 0.28)),
-    FurnitureKind(name="dining table", depth=(0.85, 0.95), width=(1.4, 1.7), height=(0.72, 0.76), against_wall=False, color=(0.45, 0.30, 0.18)),
-    FurnitureKind(name="cabinet", depth=(0.45, 0.50), width=(0.8, 1.2), height=(0.78, 0.84), against_wall=True, color=(0.88, 0.88, 0.85)),
-    FurnitureKind(name="shelf", depth=(0.38, 0.42), width=(0.8, 1.1), height=(0.80, 0.86), against_wall=True, color=(0.55, 0.38, 0.22)),
-    FurnitureKind(name="sofa", depth=(0.85, 0.95), width=(1.8, 2.2), height=(0.44, 0.46), against_wall=True, color=(0.30, 0.35, 0.55)),
-    FurnitureKind(name="coffee table", depth=(0.55, 0.65), width=(0.9, 1.1), height=(0.44, 0.48), against_wall=False, color=(0.35, 0.25, 0.18)),
-    FurnitureKind(name="tv stand", depth=(0.42, 0.48), width=(1.2, 1.6), height=(0.50, 0.55), against_wall=True, color=(0.20, 0.20, 0.22)),
-    FurnitureKind(name="bed", depth=(1.40, 1.60), width=(1.9, 2.1), height=(0.52, 0.56), against_wall=True, color=(0.85, 0.85, 0.95)),
-    FurnitureKind(name="nightstand", depth=(0.40, 0.45), width=(0.45, 0.55), height=(0.55, 0.60), against_wall=True, color=(0.60, 0.42, 0.25)),
-    FurnitureKind(name="desk", depth=(0.60, 0.70), width=(1.1, 1.4), height=(0.73, 0.76), against_wall=True, color=(0.70, 0.60, 0.45)),
+    FurnitureKind(name="counter", depth=(0.60, 0.65), width=(1.6, 2.2), height=(0.86, 0.90),
+                  against_wall=True, color=(0.80, 0.78, 0.72)),
+    FurnitureKind(name="kitchen table", depth=(0.75, 0.85), width=(1.1, 1.4), height=(0.72, 0.76),
+                  against_wall=False, color=(0.62, 0.45, 0.28)),
+    FurnitureKind(name="dining table", depth=(0.85, 0.95), width=(1.4, 1.7), height=(0.72, 0.76),
+                  against_wall=False, color=(0.45, 0.30, 0.18)),
+    FurnitureKind(name="cabinet", depth=(0.45, 0.50), width=(0.8, 1.2), height=(0.78, 0.84),
+                  against_wall=True, color=(0.88, 0.88, 0.85)),
+    FurnitureKind(name="shelf", depth=(0.38, 0.42), width=(0.8, 1.1), height=(0.80, 0.86),
+                  against_wall=True, color=(0.55, 0.38, 0.22)),
+    FurnitureKind(name="sofa", depth=(0.85, 0.95), width=(1.8, 2.2), height=(0.44, 0.46),
+                  against_wall=True, color=(0.30, 0.35, 0.55)),
+    FurnitureKind(name="coffee table", depth=(0.55, 0.65), width=(0.9, 1.1), height=(0.44, 0.48),
+                  against_wall=False, color=(0.35, 0.25, 0.18)),
+    FurnitureKind(name="tv stand", depth=(0.42, 0.48), width=(1.2, 1.6), height=(0.50, 0.55),
+                  against_wall=True, color=(0.20, 0.20, 0.22)),
+    FurnitureKind(name="bed", depth=(1.40, 1.60), width=(1.9, 2.1), height=(0.52, 0.56),
+                  against_wall=True, color=(0.85, 0.85, 0.95)),
+    FurnitureKind(name="nightstand", depth=(0.40, 0.45), width=(0.45, 0.55), height=(0.55, 0.60),
+                  against_wall=True, color=(0.60, 0.42, 0.25)),
+    FurnitureKind(name="desk", depth=(0.60, 0.70), width=(1.1, 1.4), height=(0.73, 0.76),
+                  against_wall=True, color=(0.70, 0.60, 0.45)),
 )}
 
 ROOM_FURNITURE = {
@@ -347,8 +358,8 @@ def _walls(rects, adj, rng, doors_out: list | None = None) -> list[tuple[float, 
     on both sides) to doors_out."""
     t = WALL_THICKNESS
     doors_out = [] if doors_out is None else doors_out
-    x0 = min(r[0] for r in rects); y0 = min(r[1] for r in rects)
-    x1 = max(r[2] for r in rects); y1 = max(r[3] for r in rects)
+    x0, y0 = min(r[0] for r in rects), min(r[1] for r in rects)
+    x1, y1 = max(r[2] for r in rects), max(r[3] for r in rects)
     # Outer walls centred on the rectangles' edges, like the internal ones.
     walls = [((x0 + x1) / 2, y0, x1 - x0 + t, t), ((x0 + x1) / 2, y1, x1 - x0 + t, t),
              (x0, (y0 + y1) / 2, t, y1 - y0 + t), (x1, (y0 + y1) / 2, t, y1 - y0 + t)]
@@ -676,7 +687,8 @@ def single_table_episode(*, object_shape: str = "cylinder", object_xy=(2.72, 2.5
                        rgb=(0.9, 0.1, 0.1), receptacle="kitchen table", x=float(object_xy[0]), y=float(object_xy[1]),
                        yaw=0.3)
     return Episode(seed=0, home=home, objects=(obj,), target="object_0", start_receptacle="kitchen table",
-                   goal_receptacle="kitchen shelf", instruction="Move the red mug from the kitchen table to the kitchen shelf.",
+                   goal_receptacle="kitchen shelf",
+                   instruction="Move the red mug from the kitchen table to the kitchen shelf.",
                    start_pose=tuple(float(v) for v in start_pose))
 
 

@@ -205,8 +205,8 @@ def surroundings(K: Intrinsics, X_WC: np.ndarray, depth: np.ndarray, p_W, *, rad
     if len(us) < len(corners):
         u1, v1, u2, v2 = 0, 0, K.width, K.height
     else:
-        u1 = max(0, int(math.floor(min(us)))); u2 = min(K.width, int(math.ceil(max(us))) + 1)
-        v1 = max(0, int(math.floor(min(vs)))); v2 = min(K.height, int(math.ceil(max(vs))) + 1)
+        u1, u2 = max(0, int(math.floor(min(us)))), min(K.width, int(math.ceil(max(us))) + 1)
+        v1, v2 = max(0, int(math.floor(min(vs)))), min(K.height, int(math.ceil(max(vs))) + 1)
     if u2 <= u1 or v2 <= v1:
         return np.zeros((0, 3))
     pts = backproject_image(K, X_WC, depth, u1, v1, u2, v2)

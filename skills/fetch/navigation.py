@@ -99,14 +99,14 @@ class GridPlanner:
         spot, goal_point, which does not)."""
         free, pen = self.free, self._pen
         g = nx.Graph()
-        I, J = (a.astype(int) for a in np.nonzero(free))
-        g.add_nodes_from(zip(I.tolist(), J.tolist()))
-        for di, dj, I, J in allowed_steps(free):
-            I2, J2 = I + di, J + dj
-            cost = math.hypot(di, dj) * self.res * (1.0 + 0.5 * (pen[I, J] + pen[I2, J2]))
+        rows, cols = (a.astype(int) for a in np.nonzero(free))
+        g.add_nodes_from(zip(rows.tolist(), cols.tolist()))
+        for di, dj, rows, cols in allowed_steps(free):
+            rows2, cols2 = rows + di, cols + dj
+            cost = math.hypot(di, dj) * self.res * (1.0 + 0.5 * (pen[rows, cols] + pen[rows2, cols2]))
             g.add_weighted_edges_from(
-                (a, b, float(c)) for a, b, c in zip(zip(I.tolist(), J.tolist()),
-                                                     zip(I2.tolist(), J2.tolist()), cost.tolist()))
+                (a, b, float(c)) for a, b, c in zip(zip(rows.tolist(), cols.tolist()),
+                                                     zip(rows2.tolist(), cols2.tolist()), cost.tolist()))
         return g
 
     @functools.cached_property
@@ -148,7 +148,8 @@ class GridPlanner:
         return np.array([self.x0 + (ij[0] + 0.5) * self.res, self.y0 + (ij[1] + 0.5) * self.res])
 
     def cell(self, p) -> tuple[int, int]:
-        i = int(math.floor((p[0] - self.x0) / self.res)); j = int(math.floor((p[1] - self.y0) / self.res))
+        i = int(math.floor((p[0] - self.x0) / self.res))
+        j = int(math.floor((p[1] - self.y0) / self.res))
         return (min(max(i, 0), self.free.shape[0] - 1), min(max(j, 0), self.free.shape[1] - 1))
 
     def centres(self, cells: np.ndarray) -> np.ndarray:
@@ -206,7 +207,9 @@ class GridPlanner:
         goal = self.goal_for(start, p_target, max_goal_distance)
         if goal is None:
             return None
-        heuristic = lambda a, b: self.res * math.hypot(a[0] - b[0], a[1] - b[1])
+        def heuristic(a, b):
+            return self.res * math.hypot(a[0] - b[0], a[1] - b[1])
+
         cells = nx.astar_path(self.graph, start, goal, heuristic=heuristic, weight="weight")
         pts = [np.asarray(p_start[:2], dtype=float)] + [self.point(c) for c in cells[1:]]
         if len(pts) == 1:
