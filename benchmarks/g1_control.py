@@ -20,7 +20,8 @@ disjoint from the seeds `app.py calibrate` tunes on and the controller is develo
 All runs go through `app.py eval`'s runner (process pool or Ray); the eval report is
 kept in --out (resumable with --resume).
 
-    python benchmarks/g1_control.py [--seeds 5] [--seed-offset 1000] [--settings retrieved,stiff,soft]
+    python benchmarks/g1_control.py [--control position|torque] [--seeds 5] [--seed-offset 1000]
+        [--settings retrieved,stiff,soft]
         [--workers 2] [--ray local] [--conditions nominal,higher] [--out out/bench/g1_control.json] [--resume]
 """
 from __future__ import annotations
@@ -32,7 +33,7 @@ from pathlib import Path
 
 from common.evaluation import evaluate, load_report, spec_key
 from common.stats import interval, mcnemar, rate
-from diagrams.g1.spec import G1RunSpec
+from diagrams.g1.spec import CONTROL_MODES, G1RunSpec
 from diagrams.runs import describe, run_row
 from scenarios.g1.outcomes import active_arms
 from scenarios.g1.perturbation import OBSTACLE_NAME as OBSTACLE
@@ -92,6 +93,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed-offset", type=int, default=EVAL_SEED_OFFSET,
                     help="seeds are the scenario's seed + this + 0..N-1 (default %(default)s, the evaluation "
                          "range; 0 gives the calibration seeds)")
+    ap.add_argument("--control", default="position", choices=CONTROL_MODES,
+                    help="the arm controller (app.py run --control; default %(default)s)")
     ap.add_argument("--settings", default=",".join(SETTINGS), help="comma-separated subset of " + ", ".join(SETTINGS))
     ap.add_argument("--stiff", default="10,3", help="K,D of the stiff fixed setting (default %(default)s)")
     ap.add_argument("--soft", default="1,0.5", help="K,D of the soft fixed setting (default %(default)s)")
@@ -127,10 +130,12 @@ def main(argv=None) -> int:
                 gains = {"retrieved": None, "stiff": fixed(*stiff, arms), "soft": fixed(*soft, arms)}[setting]
                 for k in range(args.seeds):
                     spec = G1RunSpec(scenario=name, seed=scenario.seed + args.seed_offset + k, pin_label=True,
-                                     gains=gains, perturb=CONDITIONS[condition](k)).as_dict()
+                                     gains=gains, perturb=CONDITIONS[condition](k),
+                                     control=args.control).as_dict()
                     specs.append(spec)
                     cell.setdefault((name, setting, condition), []).append(spec_key(spec))
-    print(f"{len(specs)} runs: {len(names)} scenes x {len(settings)} settings x {len(conditions)} conditions x "
+    print(f"control: {args.control}; "
+          f"{len(specs)} runs: {len(names)} scenes x {len(settings)} settings x {len(conditions)} conditions x "
           f"{args.seeds} seeds (scenario seed + {args.seed_offset} + 0..{args.seeds - 1}); "
           f"stiff K={stiff[0]:g} D={stiff[1]:g}, soft K={soft[0]:g} D={soft[1]:g}", flush=True)
     if args.tables_only:
