@@ -103,30 +103,21 @@ class FurnitureKind:
     color: tuple[float, float, float]
 
 
-KINDS = {k.name: k for k in (
-    FurnitureKind(name="counter", depth=(0.60, 0.65), width=(1.6, 2.2), height=(0.86, 0.90),
-                  against_wall=True, color=(0.80, 0.78, 0.72)),
-    FurnitureKind(name="kitchen table", depth=(0.75, 0.85), width=(1.1, 1.4), height=(0.72, 0.76),
-                  against_wall=False, color=(0.62, 0.45, 0.28)),
-    FurnitureKind(name="dining table", depth=(0.85, 0.95), width=(1.4, 1.7), height=(0.72, 0.76),
-                  against_wall=False, color=(0.45, 0.30, 0.18)),
-    FurnitureKind(name="cabinet", depth=(0.45, 0.50), width=(0.8, 1.2), height=(0.78, 0.84),
-                  against_wall=True, color=(0.88, 0.88, 0.85)),
-    FurnitureKind(name="shelf", depth=(0.38, 0.42), width=(0.8, 1.1), height=(0.80, 0.86),
-                  against_wall=True, color=(0.55, 0.38, 0.22)),
-    FurnitureKind(name="sofa", depth=(0.85, 0.95), width=(1.8, 2.2), height=(0.44, 0.46),
-                  against_wall=True, color=(0.30, 0.35, 0.55)),
-    FurnitureKind(name="coffee table", depth=(0.55, 0.65), width=(0.9, 1.1), height=(0.44, 0.48),
-                  against_wall=False, color=(0.35, 0.25, 0.18)),
-    FurnitureKind(name="tv stand", depth=(0.42, 0.48), width=(1.2, 1.6), height=(0.50, 0.55),
-                  against_wall=True, color=(0.20, 0.20, 0.22)),
-    FurnitureKind(name="bed", depth=(1.40, 1.60), width=(1.9, 2.1), height=(0.52, 0.56),
-                  against_wall=True, color=(0.85, 0.85, 0.95)),
-    FurnitureKind(name="nightstand", depth=(0.40, 0.45), width=(0.45, 0.55), height=(0.55, 0.60),
-                  against_wall=True, color=(0.60, 0.42, 0.25)),
-    FurnitureKind(name="desk", depth=(0.60, 0.70), width=(1.1, 1.4), height=(0.73, 0.76),
-                  against_wall=True, color=(0.70, 0.60, 0.45)),
-)}
+# name, depth, width, height [m] (ranges), against a wall, base colour: one kind per row.
+KINDS = {k.name: k for k in (FurnitureKind(name=n, depth=d, width=w, height=h, against_wall=a, color=c)
+                             for n, d, w, h, a, c in (
+    ("counter", (0.60, 0.65), (1.6, 2.2), (0.86, 0.90), True, (0.80, 0.78, 0.72)),
+    ("kitchen table", (0.75, 0.85), (1.1, 1.4), (0.72, 0.76), False, (0.62, 0.45, 0.28)),
+    ("dining table", (0.85, 0.95), (1.4, 1.7), (0.72, 0.76), False, (0.45, 0.30, 0.18)),
+    ("cabinet", (0.45, 0.50), (0.8, 1.2), (0.78, 0.84), True, (0.88, 0.88, 0.85)),
+    ("shelf", (0.38, 0.42), (0.8, 1.1), (0.80, 0.86), True, (0.55, 0.38, 0.22)),
+    ("sofa", (0.85, 0.95), (1.8, 2.2), (0.44, 0.46), True, (0.30, 0.35, 0.55)),
+    ("coffee table", (0.55, 0.65), (0.9, 1.1), (0.44, 0.48), False, (0.35, 0.25, 0.18)),
+    ("tv stand", (0.42, 0.48), (1.2, 1.6), (0.50, 0.55), True, (0.20, 0.20, 0.22)),
+    ("bed", (1.40, 1.60), (1.9, 2.1), (0.52, 0.56), True, (0.85, 0.85, 0.95)),
+    ("nightstand", (0.40, 0.45), (0.45, 0.55), (0.55, 0.60), True, (0.60, 0.42, 0.25)),
+    ("desk", (0.60, 0.70), (1.1, 1.4), (0.73, 0.76), True, (0.70, 0.60, 0.45)),
+))}
 
 ROOM_FURNITURE = {
     "kitchen": ("counter", "kitchen table", "cabinet"),
