@@ -17,11 +17,11 @@ go through `app.py eval`'s runner; the report is kept in --out (resumable with -
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 from pathlib import Path
 
 from common.evaluation import evaluate, load_report, spec_key
+from benchmarks.g1_control import failure, med
 from diagrams.g1.spec import CONTROL_MODES, G1RunSpec
 from diagrams.runs import describe, run_row
 from scenarios.catalog import all_scenarios
@@ -29,20 +29,6 @@ from scenarios.g1.perturbation import OBSTACLE_NAME as OBSTACLE
 from scenarios.g1.schema import load_scenario
 
 CONDITIONS = {"nominal": [], "obstacle": ["obstacle"]}
-
-
-def med(values) -> float:
-    values = [v for v in values if v is not None]
-    return statistics.median(values) if values else float("nan")
-
-
-def failure(row: dict) -> str:
-    if row.get("runner_error"):
-        return row["runner_error"]
-    if row.get("status") != "ok":
-        return row.get("error", "run failed")
-    return "; ".join(f"{c.get('object') or c.get('arm')}: {c['reason']}" for c in row.get("outcomes", [])
-                     if not c["passed"])
 
 
 def g1_scenes() -> list[str]:
