@@ -65,9 +65,8 @@ def cmd_eval(args) -> int:
     runs = report["runs"]
     report["summary"] = success_summary(runs)
     write_report(out, report)
-    errors = sum(1 for r in runs if r.get("runner_error"))
-    # Fetch episodes whose agent's server did not answer: neither successes nor failures.
-    unavailable = sum(1 for r in runs if r.get("agent_unavailable"))
+    # Runner errors and Fetch episodes whose agent's server did not answer: not scored.
+    errors, unavailable = report["summary"]["all"]["runner_errors"], report["summary"]["all"]["agent_unavailable"]
     minutes = report["wall_time"] / 60
     first, *per_scenario = summary_lines(report["summary"])
     print(first + (f", {errors} runner errors (--resume runs them again)" if errors else "")

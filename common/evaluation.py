@@ -289,7 +289,7 @@ def evaluate(specs: Iterable[dict], worker: Callable[[dict], dict], *, workers: 
     if resume and out is not None:
         for row in load_report(out).get("runs", []):
             spec = row.get("spec")
-            if isinstance(spec, dict) and not (row.get("runner_error") or row.get("agent_unavailable")):
+            if isinstance(spec, dict) and scored(row):
                 done[spec_key(spec)] = row
     report = {"engine": engine, "workers": workers, "command": list(command or []), "runs": []}
     if engine == "ray":
